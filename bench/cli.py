@@ -1,0 +1,141 @@
+"""``rewardlab``: run grids, list plugins, show cells.
+
+Bad input prints one line on stderr naming the problem and the fix, exits 2, writes nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from bench.errors import RewardlabError
+
+EXIT_BAD_INPUT = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2, instead of usage + message
+        self.exit(EXIT_BAD_INPUT, f"rewardlab: error: {message}; see rewardlab "
+                                  f"{self.prog.split()[-1] if ' ' in self.prog else ''} --help\n"
+                  .replace("rewardlab  --help", "rewardlab --help"))
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a whole number") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {value}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="rewardlab", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    r = sub.add_parser("run", help="run a grid (a path or a built-in name: engel2014, smoke)")
+    r.add_argument("grid")
+    r.add_argument("--out", default="results", help="results folder (default: results)")
+    r.add_argument("--workers", type=_positive, default=None,
+                   help="worker processes (default: the number of cores)")
+    r.add_argument("--experiments", type=_positive, default=None,
+                   help="override the grid's number of experiments (seeds)")
+    r.add_argument("--trials", type=_positive, default=None, help="override trials per experiment")
+    r.add_argument("--steps", type=_positive, default=None, help="override steps per trial")
+    r.add_argument("--force", action="store_true", help="recompute complete seeds too")
+    r.add_argument("--progress", choices=("auto", "bar", "lines", "none"), default="auto")
+
+    sub.add_parser("list", help="the plugins, by kind, with their config fields and defaults")
+
+    s = sub.add_parser("show", help="the expanded cells of a grid and their keys, without running")
+    s.add_argument("grid")
+    s.add_argument("--experiments", type=_positive, default=None)
+    s.add_argument("--trials", type=_positive, default=None)
+    s.add_argument("--steps", type=_positive, default=None)
+    return p
+
+
+def _load_grid(args: argparse.Namespace):
+    from bench.grid import Grid
+    return Grid.load(args.grid).with_overrides(args.experiments, args.trials, args.steps)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from bench.executor import run_grid
+    grid = _load_grid(args)
+    summary = run_grid(grid, Path(args.out), workers=args.workers, force=args.force,
+                       progress=args.progress)
+    n_new = sum(len(v) for v in summary.computed.values())
+    n_old = sum(summary.skipped.values())
+    if n_new == 0 and not summary.failed:
+        print(f"{grid.name}: all {len(summary.cells)} cells complete "
+              f"({n_old} experiments already stored), nothing to compute")
+    else:
+        print(f"{grid.name}: computed {n_new} experiments, reused {n_old}, "
+              f"in {summary.wall:.1f} s -> {Path(args.out) / grid.name}")
+    for cell in summary.cells:
+        errs = summary.errors.get(cell.key)
+        state = f"FAILED ({len(errs)} job(s), see errors.json)" if errs else "ok"
+        print(f"  {cell.key}  {cell.label}: {state}")
+    if summary.failed:
+        print(f"rewardlab: {sum(len(v) for v in summary.errors.values())} job(s) failed; "
+              f"their error records are in the cells' errors.json", file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    from bench import registry
+    from bench.config import describe_fields
+    for kind in registry.KINDS:
+        names = registry.available(kind)
+        print(f"{kind}s:")
+        if not names:
+            print("  (none registered: is the project installed? pip install -e .)")
+        for name in names:
+            klass = registry.load(kind, name)
+            print(f"  {name} (v{klass.VERSION}, {registry.target(kind, name)})")
+            for field, tname, default in describe_fields(klass.Config):
+                print(f"      {field}: {tname} = {default!r}")
+    return 0
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    from bench.grid import resolve_all
+    grid = _load_grid(args)
+    cells = resolve_all(grid)
+    print(f"grid {grid.name}: {len(cells)} cells x {grid.experiments} experiments x "
+          f"{grid.trials} trials x {grid.steps} steps (base seed {grid.base_seed})")
+    for cell in cells:
+        doc = cell.document
+        print(f"  {cell.key}  {cell.label}")
+        for sec in ("plant", "reward", "learner"):
+            part = doc[sec]
+            params = ", ".join(f"{k}={v}" for k, v in part["config"].items())
+            print(f"      {sec} {part['name']} v{part['version']}: {params}")
+    return 0
+
+
+COMMANDS = {"run": cmd_run, "list": cmd_list, "show": cmd_show}
+
+
+def main(argv: list[str] | None = None) -> int:
+    os.environ.setdefault("PYTHONHASHSEED", "0")
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except RewardlabError as err:
+        print(f"rewardlab: error: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("rewardlab: interrupted; complete seeds are stored, rerun to resume",
+              file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

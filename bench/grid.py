@@ -1,0 +1,311 @@
+"""Grid files (TOML): a base experiment plus explicit axes, expanded into cells.
+
+::
+
+    name = "engel2014"      # names the results folder
+    seed = 2014             # base seed of the seed tree
+    experiments = 50        # seeds 0 .. experiments-1
+    trials = 200
+    steps = 100
+    discount = 0.97         # gamma of the discounted return in the trial records
+
+    [plant]
+    name = "arm"            # entry-point name; other keys are the plugin's parameters
+    [learner]
+    name = "fixed"
+    [reward]
+    name = "quadratic"
+    q = [5.0, 0.1]          # a list-valued parameter is a value, not an axis
+
+    [grid]                  # axes: every leaf is a list of values, one cell per combination
+    reward.name = ["quadratic", "absolute", "sqrt"]
+
+Cells are the Cartesian product of the axes in file order. Validation happens here and in
+:func:`resolve`, before anything is written.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from bench import config as cfg
+from bench import registry
+from bench.errors import GridError, RewardlabError, did_you_mean
+
+PAPERS = Path(__file__).parent / "papers"
+SECTIONS = ("plant", "learner", "reward")
+TOP_KEYS = ("name", "description", "seed", "experiments", "trials", "steps", "discount",
+            *SECTIONS, "grid")
+KIND_OF = {"plant": "plant", "learner": "learner", "reward": "reward"}
+KEY_LENGTH = 16  # hex digits of the sha256 that name a cell's folder
+
+
+def builtin_grids() -> list[str]:
+    return sorted(p.parent.name for p in PAPERS.glob("*/grid.toml"))
+
+
+def find_grid(spec: str) -> Path:
+    """A grid file path, or the built-in grid of that name (``engel2014``, ``smoke``)."""
+    path = Path(spec)
+    if path.is_file():
+        return path
+    builtin = PAPERS / spec / "grid.toml"
+    if "/" not in spec and not spec.endswith(".toml") and builtin.is_file():
+        return builtin
+    raise GridError(f"no grid file '{spec}'",
+                    f"give the path of a .toml grid file or a built-in grid: "
+                    f"{', '.join(builtin_grids())}")
+
+
+def _check_finite(value: Any, where: str) -> None:
+    if isinstance(value, float) and not math.isfinite(value):
+        raise GridError(f"{where} is {value}, not a finite number", "write a finite number")
+    if isinstance(value, list):
+        for i, v in enumerate(value):
+            _check_finite(v, f"{where}[{i}]")
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _check_finite(v, f"{where}.{k}")
+
+
+def _count(doc: dict, key: str, where: str, default: int | None = None) -> int:
+    if key not in doc:
+        if default is None:
+            raise GridError(f"{where}: missing '{key}'", f"add {key} = <positive integer>")
+        return default
+    v = doc[key]
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise GridError(f"{where}: '{key}' must be an integer, got {v!r}",
+                        f"write {key} = <positive integer>")
+    if v <= 0:
+        raise GridError(f"{where}: '{key}' must be positive, got {v}",
+                        f"write {key} = 1 or more")
+    return v
+
+
+def _flatten_axes(table: dict, prefix: str = "") -> list[tuple[str, list]]:
+    axes = []
+    for key, value in table.items():
+        path = f"{prefix}{key}"
+        if isinstance(value, dict):
+            axes.extend(_flatten_axes(value, path + "."))
+        else:
+            axes.append((path, value))
+    return axes
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One combination of axis values, with the plugin sections it produces."""
+
+    index: int
+    axes: tuple[tuple[str, Any], ...]
+    sections: dict[str, dict[str, Any]] = field(compare=False)
+
+    @property
+    def label(self) -> str:
+        return ", ".join(f"{k}={v}" for k, v in self.axes) or "(single cell)"
+
+
+@dataclass(frozen=True)
+class Grid:
+    name: str
+    description: str
+    base_seed: int
+    experiments: int
+    trials: int
+    steps: int
+    discount: float
+    sections: dict[str, dict[str, Any]] = field(compare=False)
+    axes: tuple[tuple[str, tuple], ...]
+    source: str = field(compare=False, repr=False)
+    path: str = ""
+
+    @classmethod
+    def load(cls, spec: str | Path) -> Grid:
+        path = find_grid(str(spec))
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as err:
+            raise GridError(f"cannot read grid file {path}: {err}", "check the file") from None
+        return cls.parse(text, str(path))
+
+    @classmethod
+    def parse(cls, text: str, path: str = "<grid>") -> Grid:
+        try:
+            doc = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as err:
+            raise GridError(f"{path} is not valid TOML: {err}", "fix the TOML syntax") from None
+        where = path
+        for key in doc:
+            if key not in TOP_KEYS:
+                raise GridError(f"{where}: unknown key '{key}'.{did_you_mean(key, TOP_KEYS)}",
+                                f"known keys: {', '.join(TOP_KEYS)}")
+        _check_finite(doc, where)
+        name = doc.get("name")
+        if not isinstance(name, str) or not name or not all(
+                c.isalnum() or c in "_-." for c in name) or name.startswith("."):
+            raise GridError(f"{where}: 'name' must be a non-empty string of letters, digits, "
+                            f"'_', '-', '.', got {name!r}", 'write name = "my-grid"')
+        description = doc.get("description", "")
+        if not isinstance(description, str):
+            raise GridError(f"{where}: 'description' must be a string", "quote it")
+        seed = doc.get("seed", 0)
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise GridError(f"{where}: 'seed' must be a non-negative integer, got {seed!r}",
+                            "write seed = 0 or another whole number")
+        experiments = _count(doc, "experiments", where)
+        trials = _count(doc, "trials", where)
+        steps = _count(doc, "steps", where)
+        discount = doc.get("discount", 0.97)
+        if isinstance(discount, bool) or not isinstance(discount, (int, float)) or not (
+                0.0 <= discount <= 1.0):
+            raise GridError(f"{where}: 'discount' must be a number in [0, 1], got {discount!r}",
+                            "write discount = 0.97")
+        sections = {}
+        for sec in SECTIONS:
+            table = doc.get(sec)
+            if not isinstance(table, dict):
+                raise GridError(f"{where}: missing [{sec}] table" if table is None else
+                                f"{where}: '{sec}' must be a table", f'add [{sec}] with name = "..."')
+            if not isinstance(table.get("name"), str):
+                raise GridError(f"{where}: [{sec}] needs a plugin name",
+                                f'add name = "..." under [{sec}] '
+                                f"(see rewardlab list)")
+            sections[sec] = dict(table)
+        grid_table = doc.get("grid", {})
+        if not isinstance(grid_table, dict):
+            raise GridError(f"{where}: 'grid' must be a table of axes",
+                            '[grid] then e.g. reward.name = ["quadratic", "absolute"]')
+        axes = []
+        for axis, values in _flatten_axes(grid_table):
+            sec = axis.split(".", 1)[0]
+            if sec not in SECTIONS or "." not in axis:
+                raise GridError(f"{where}: grid axis '{axis}' must name a plugin parameter "
+                                f"as section.param", "e.g. reward.name or learner.sigma")
+            if not isinstance(values, list) or not values:
+                raise GridError(f"{where}: grid axis '{axis}' must be a non-empty list of values",
+                                f"write {axis} = [value1, value2]")
+            if len(axis.split(".")) != 2:
+                raise GridError(f"{where}: grid axis '{axis}' is nested too deep",
+                                "write section.param")
+            keys = [repr(v) for v in values]
+            if len(set(keys)) != len(keys):
+                raise GridError(f"{where}: grid axis '{axis}' repeats a value",
+                                "list each value once")
+            axes.append((axis, tuple(values)))
+        return cls(name=name, description=description, base_seed=seed,
+                   experiments=experiments, trials=trials, steps=steps, discount=float(discount),
+                   sections=sections, axes=tuple(axes), source=text, path=path)
+
+    def with_overrides(self, experiments: int | None = None,
+                       trials: int | None = None, steps: int | None = None) -> Grid:
+        import dataclasses
+        changes = {}
+        for key, value in (("experiments", experiments), ("trials", trials), ("steps", steps)):
+            if value is not None:
+                if value <= 0:
+                    raise GridError(f"--{key} must be positive, got {value}",
+                                    f"give --{key} 1 or more")
+                changes[key] = value
+        return dataclasses.replace(self, **changes)
+
+    def cells(self) -> list[Cell]:
+        names = [a for a, _ in self.axes]
+        out = []
+        for i, combo in enumerate(itertools.product(*[v for _, v in self.axes])):
+            sections = {s: dict(t) for s, t in self.sections.items()}
+            for axis, value in zip(names, combo):
+                sec, param = axis.split(".", 1)
+                sections[sec][param] = value
+            out.append(Cell(index=i, axes=tuple(zip(names, combo)), sections=sections))
+        return out
+
+    @property
+    def schedule(self) -> dict[str, Any]:
+        return {"base_seed": self.base_seed, "trials": self.trials, "steps": self.steps,
+                "discount": self.discount}
+
+
+@dataclass(frozen=True)
+class ResolvedCell:
+    """A cell with its plugins resolved and defaults filled; ``key`` names its results folder."""
+
+    grid: str
+    axes: tuple[tuple[str, Any], ...]
+    document: dict[str, Any] = field(compare=False)
+    key: str
+    digest: str
+
+    @property
+    def trials(self) -> int:
+        return self.document["schedule"]["trials"]
+
+    @property
+    def steps(self) -> int:
+        return self.document["schedule"]["steps"]
+
+    @property
+    def base_seed(self) -> int:
+        return self.document["schedule"]["base_seed"]
+
+    @property
+    def discount(self) -> float:
+        return self.document["schedule"]["discount"]
+
+    @property
+    def label(self) -> str:
+        return ", ".join(f"{k}={v}" for k, v in self.axes) or "(single cell)"
+
+
+def build_plugins(document: dict[str, Any]) -> tuple[dict[str, type], dict[str, Any]]:
+    """Plugin classes and config objects of a resolved document."""
+    classes, configs = {}, {}
+    for sec in SECTIONS:
+        part = document[sec]
+        klass = registry.load(KIND_OF[sec], part["name"])
+        classes[sec] = klass
+        configs[sec] = cfg.build(klass.Config, part["config"], f"{sec} {part['name']}")
+    return classes, configs
+
+
+def resolve(grid: Grid, cell: Cell) -> ResolvedCell:
+    """Resolve one cell: load its plugins, fill defaults, compute its key."""
+    document: dict[str, Any] = {}
+    for sec in SECTIONS:
+        params = dict(cell.sections[sec])
+        name = params.pop("name")
+        if not isinstance(name, str):
+            raise GridError(f"{sec}.name must be a string, got {name!r}", "quote the name")
+        klass = registry.load(KIND_OF[sec], name)
+        config = cfg.build(klass.Config, params, f"{sec} {name}")
+        document[sec] = {"name": name, "version": str(klass.VERSION),
+                         "config": cfg.to_dict(config)}
+    document["schedule"] = grid.schedule
+    canonical = cfg.canonical_json(document)
+    digest = hashlib.sha256(canonical.encode("ascii")).hexdigest()
+    return ResolvedCell(grid=grid.name, axes=cell.axes, document=document,
+                        key=digest[:KEY_LENGTH], digest=digest)
+
+
+def resolve_all(grid: Grid) -> list[ResolvedCell]:
+    """Every cell of the grid, resolved; the first bad cell raises before anything runs."""
+    cells = []
+    for cell in grid.cells():
+        try:
+            cells.append(resolve(grid, cell))
+        except RewardlabError as err:
+            if cell.axes:
+                raise type(err)(f"cell {cell.label}: {err.problem}", err.fix) from None
+            raise
+    keys = [c.key for c in cells]
+    if len(set(keys)) != len(keys):
+        raise GridError(f"grid {grid.name}: two cells resolve to the same configuration",
+                        "remove the duplicate axis values (e.g. a value equal to the default)")
+    return cells

@@ -1,0 +1,144 @@
+"""The only training loop: trials × steps of act → step → reward → update, batched over seeds.
+
+Row i of every array is seed ``seeds[i]``; it draws only from that seed's streams, so any
+grouping of seeds into batches gives bit-identical rows. A row whose state, action, reward or
+learner diagnostics become non-finite is marked diverged and stops: from then on its stored
+values are NaN, the plant is fed a finite stand-in state, and the learner sees it inactive.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from bench.grid import ResolvedCell, build_plugins
+from bench.seeding import Role, generators
+from bench.types import Transition
+
+
+@dataclass
+class Trajectories:
+    """Everything a cell's metrics need, for a batch of seeds (leading axis B).
+
+    ``states[b, t, k]`` is x_k of trial t (k = 0 … steps); ``actions[b, t, k]`` is the applied
+    (saturated) u_k and ``rewards[b, t, k]`` is r_{k+1} = ρ(x_k, u_k, x_{k+1}).
+    """
+
+    seeds: np.ndarray                  # (B,) int64
+    states: np.ndarray                 # (B, T, S+1, n)
+    actions: np.ndarray                # (B, T, S, m)
+    rewards: np.ndarray                # (B, T, S)
+    components: dict[str, np.ndarray]  # name -> (B, T, S), the reward's additive parts
+    returns: np.ndarray                # (B, T) undiscounted Σ r (the learning curve's value)
+    discounted: np.ndarray             # (B, T) Σ γ^k r_{k+1}
+    diverged_trial: np.ndarray         # (B,) first trial that diverged, -1 if none
+    diagnostics: dict[str, np.ndarray] = field(default_factory=dict)  # name -> (B, T) means
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def diverged(self) -> np.ndarray:
+        return self.diverged_trial >= 0
+
+    def select(self, rows: Sequence[int] | np.ndarray) -> Trajectories:
+        rows = np.asarray(rows)
+        return Trajectories(
+            seeds=self.seeds[rows], states=self.states[rows], actions=self.actions[rows],
+            rewards=self.rewards[rows],
+            components={k: v[rows] for k, v in self.components.items()},
+            returns=self.returns[rows], discounted=self.discounted[rows],
+            diverged_trial=self.diverged_trial[rows],
+            diagnostics={k: v[rows] for k, v in self.diagnostics.items()}, info=dict(self.info))
+
+
+def run(cell: ResolvedCell, seeds: Sequence[int],
+        progress: Callable[[int], None] | None = None) -> Trajectories:
+    """Run ``cell`` for ``seeds`` (one batch) and return their trajectories."""
+    classes, configs = build_plugins(cell.document)
+    seeds = np.asarray(seeds, dtype=np.int64)
+    base = cell.base_seed
+    B, T, S = len(seeds), cell.trials, cell.steps
+    gamma = cell.discount
+
+    plant = classes["plant"](configs["plant"])
+    sspec, aspec = plant.state_spec, plant.action_spec
+    reward = classes["reward"](configs["reward"], sspec, aspec)
+    learner = classes["learner"](configs["learner"], sspec, aspec,
+                                 generators(base, seeds, Role.LEARNER_EXPLORE),
+                                 generators(base, seeds, Role.LEARNER_INIT), reward)
+    plant_rngs = generators(base, seeds, Role.PLANT_INIT)
+    n, m = sspec.size, aspec.size
+    low, high = aspec.low_array, aspec.high_array
+
+    states = np.full((B, T, S + 1, n), np.nan)
+    actions = np.full((B, T, S, m), np.nan)
+    rewards = np.full((B, T, S), np.nan)
+    components: dict[str, np.ndarray] = {}
+    diag_sums: dict[str, np.ndarray] = {}
+    diverged_trial = np.full(B, -1, dtype=np.int64)
+    active = np.ones(B, dtype=bool)
+    discounts = gamma ** np.arange(S)
+
+    for t in range(T):
+        explore = t < T - 1  # the final trial is a greedy test
+        x = sspec.validate(plant.initial_state(plant_rngs), B, "plant.initial_state")
+        safe = x.copy()
+        learner.reset_trial(t, explore)
+        states[active, t, 0] = x[active]
+        diag_trial: dict[str, np.ndarray] = {}
+        for k in range(S):
+            u = np.clip(learner.act(x, explore), low, high)
+            x_next = plant.step(x, u)
+            r = reward(x, u, x_next)
+            parts = reward.components(x, u, x_next)
+            diag = learner.update(Transition(x=x, u=u, reward=r, x_next=x_next, step=k,
+                                             trial=t, explore=explore, active=active.copy()))
+            ok = np.isfinite(x_next).all(axis=1) & np.isfinite(u).all(axis=1) & np.isfinite(r)
+            for v in diag.values():
+                ok &= np.isfinite(v)
+            bad = active & ~ok
+            if bad.any():
+                diverged_trial[bad] = t
+                active &= ~bad
+                # The trial's earlier samples of a diverged seed are not a full trial: drop them.
+                states[bad, t] = np.nan
+                actions[bad, t] = np.nan
+                rewards[bad, t] = np.nan
+                for c in components.values():
+                    c[bad, t] = np.nan
+            if active.all():
+                states[:, t, k + 1] = x_next
+                actions[:, t, k] = u
+                rewards[:, t, k] = r
+            else:
+                states[active, t, k + 1] = x_next[active]
+                actions[active, t, k] = u[active]
+                rewards[active, t, k] = r[active]
+                x_next = np.where(active[:, None], x_next, safe)
+            for name, value in parts.items():
+                components.setdefault(name, np.full((B, T, S), np.nan))[active, t, k] = \
+                    value[active]
+            for name, v in diag.items():
+                acc = diag_trial.setdefault(name, np.zeros(B))
+                acc += np.where(active, v, 0.0)
+            x = x_next
+        for name, acc in diag_trial.items():
+            diag_sums.setdefault(name, np.full((B, T), np.nan))[active, t] = acc[active] / S
+        if progress is not None:
+            progress(B * S)
+
+    returns = rewards.sum(axis=2)
+    discounted = (rewards * discounts).sum(axis=2)
+    info = {
+        "dt": float(plant.dt),
+        "state_names": list(sspec.names), "state_units": list(sspec.units),
+        "state_wrap": list(sspec.wrap),
+        "action_names": list(aspec.names), "action_units": list(aspec.units),
+        "component_names": list(components),
+        "gamma": gamma, "trials": T, "steps": S,
+    }
+    return Trajectories(seeds=seeds, states=states, actions=actions, rewards=rewards,
+                        components=components, returns=returns, discounted=discounted,
+                        diverged_trial=diverged_trial, diagnostics=diag_sums, info=info)

@@ -1,0 +1,165 @@
+"""A small statistical core in the spirit of rliable (Agarwal et al., 2021), on scipy.stats.bootstrap.
+
+Every function takes the numpy Generator it draws from (the caller takes it from the seed tree,
+``bench.seeding.generator(base_seed, seed, Role.STATISTICS)``); there is no global RNG, so a
+given generator state gives the same interval. Values are per-experiment scalars (E,); they must
+be finite (drop diverged experiments first: :class:`bench.metrics.MetricError` otherwise).
+
+Experiments of two cells with the same seeds share their random numbers (initial states,
+exploration), so comparisons resample the pairs together (``paired``).
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable
+from typing import NamedTuple
+
+import numpy as np
+import scipy.stats
+
+from bench.metrics import MetricError, valid_rows
+
+Statistic = Callable[..., np.ndarray]
+
+
+class Interval(NamedTuple):
+    estimate: float
+    """The statistic of the data."""
+    low: float
+    high: float
+
+
+class CurveInterval(NamedTuple):
+    estimate: float
+    """fn of the mean curve of all experiments (NaN where fn is undefined there)."""
+    low: float
+    """Percentile interval over the resamples where fn is defined (NaN if none is)."""
+    high: float
+    defined_share: float
+    """Share of the resamples where fn is defined (finite)."""
+
+
+def iqm(values: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Interquartile mean: the mean of the middle 50 % (scipy's ``trim_mean(·, 0.25)``), as rliable."""
+    return scipy.stats.trim_mean(values, 0.25, axis=axis)
+
+
+def std(values: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Sample standard deviation (ddof = 1)."""
+    return np.std(values, axis=axis, ddof=1)
+
+
+def _values(values: np.ndarray, what: str) -> np.ndarray:
+    x = valid_rows(values, None, what)
+    if x.ndim != 1 or x.size < 2:
+        raise MetricError(f"{what}: need a 1-D array of at least 2 experiments, got {x.shape}",
+                          "give one value per experiment")
+    return x
+
+
+def _bootstrap(data: tuple[np.ndarray, ...], statistic: Statistic, rng: np.random.Generator,
+               confidence: float, n_resamples: int, method: str, paired: bool) -> Interval:
+    estimate = float(statistic(*data, axis=-1))
+    with warnings.catch_warnings():
+        # Identical resampled statistics (e.g. identical paired cells) make BCa undefined;
+        # the interval is then the point itself, handled below.
+        warnings.simplefilter("ignore", scipy.stats.DegenerateDataWarning)
+        res = scipy.stats.bootstrap(data, statistic, n_resamples=n_resamples, vectorized=True,
+                                    paired=paired, confidence_level=confidence, method=method,
+                                    rng=rng)
+    if np.ptp(res.bootstrap_distribution) == 0.0:
+        return Interval(estimate, estimate, estimate)
+    return Interval(estimate, float(res.confidence_interval.low),
+                    float(res.confidence_interval.high))
+
+
+def bootstrap_ci(values: np.ndarray, rng: np.random.Generator, statistic: Statistic = np.mean,
+                 confidence: float = 0.95, n_resamples: int = 9999,
+                 method: str = "BCa") -> Interval:
+    """Bootstrap CI of ``statistic`` (vectorised, takes ``axis``: np.mean, :func:`iqm`,
+    :func:`std`, np.median) over experiments (E,), by ``scipy.stats.bootstrap``.
+
+    ``method`` is scipy's: BCa (default, second-order accurate), percentile or basic.
+    """
+    x = _values(values, "bootstrap_ci")
+    return _bootstrap((x,), statistic, rng, confidence, n_resamples, method, paired=False)
+
+
+def paired_difference_ci(a: np.ndarray, b: np.ndarray, rng: np.random.Generator,
+                         statistic: Statistic = np.mean, confidence: float = 0.95,
+                         n_resamples: int = 9999, method: str = "BCa") -> Interval:
+    """CI of ``statistic(a − b)`` (default: mean(a) − mean(b)) for paired experiments.
+
+    Row i of ``a`` and ``b`` must come from the same seed (common random numbers); resampling
+    the differences keeps the pairs together and removes the shared seed-to-seed variance.
+    Note: for a statistic other than the mean, statistic(a − b) ≠ statistic(a) − statistic(b).
+    """
+    a, b = _values(a, "paired_difference_ci a"), _values(b, "paired_difference_ci b")
+    if a.shape != b.shape:
+        raise MetricError(f"paired_difference_ci: a has shape {a.shape}, b {b.shape}",
+                          "give both cells the same seeds, in the same order")
+    return bootstrap_ci(a - b, rng, statistic, confidence, n_resamples, method)
+
+
+def std_ci(values: np.ndarray, rng: np.random.Generator, confidence: float = 0.95,
+           n_resamples: int = 9999, method: str = "BCa") -> Interval:
+    """Bootstrap CI of the sample standard deviation (ddof = 1) over experiments."""
+    return bootstrap_ci(values, rng, std, confidence, n_resamples, method)
+
+
+def std_difference_ci(a: np.ndarray, b: np.ndarray, rng: np.random.Generator,
+                      paired: bool = True, confidence: float = 0.95, n_resamples: int = 9999,
+                      method: str = "BCa") -> Interval:
+    """Bootstrap CI of std(a) − std(b) (ddof = 1).
+
+    ``paired=True`` (default: the cells share their seeds) resamples the pairs (a_i, b_i)
+    together, which keeps their correlation; ``paired=False`` resamples each group on its own
+    (independent groups, which may differ in size).
+    """
+    a, b = _values(a, "std_difference_ci a"), _values(b, "std_difference_ci b")
+    if paired and a.shape != b.shape:
+        raise MetricError(f"std_difference_ci: a has shape {a.shape}, b {b.shape}",
+                          "paired groups need the same seeds; or pass paired=False")
+
+    def difference(x: np.ndarray, y: np.ndarray, axis: int = -1) -> np.ndarray:
+        return std(x, axis=axis) - std(y, axis=axis)
+
+    return _bootstrap((a, b), difference, rng, confidence, n_resamples, method, paired=paired)
+
+
+def curve_statistic_ci(returns: np.ndarray, fn: Callable[[np.ndarray], float],
+                       rng: np.random.Generator, confidence: float = 0.95,
+                       n_resamples: int = 9999, valid: np.ndarray | None = None) -> CurveInterval:
+    """Bootstrap CI of a statistic of the mean learning curve (Eq. (A.1)), such as the
+    settling time (A.3) or the rise time (A.4).
+
+    Resamples the experiments (rows of ``returns`` (E, T), with replacement), averages each
+    resample into a curve (T,) and applies ``fn`` to it, e.g.
+    ``lambda c: learning_settling_time(normalise_curve(c), 2.0).time``. ``fn`` returns NaN where
+    the statistic is undefined (not settled, a level never reached); the interval is then taken
+    over the resamples where it is defined, and ``defined_share`` says how many those are (a
+    low share means the statistic is "n.a.", like the square-root reward in Table 2; the
+    interval is conditional on being defined).
+
+    This is a plain percentile bootstrap drawn with ``rng.integers``, not scipy.stats.bootstrap:
+    the statistic is a step function of the curve (multiples of T_t), may be undefined on some
+    resamples, and is not a statistic of independent per-experiment values, which rules out
+    BCa's jackknife and scipy's NaN handling; the percentile method over the defined resamples
+    is transparent. ``valid`` (E,) selects experiments as in :func:`bench.metrics.learning_curve`.
+    """
+    rows = valid_rows(returns, valid, "curve_statistic_ci")
+    e = rows.shape[0]
+    estimate = float(fn(rows.mean(axis=0)))
+    index = rng.integers(0, e, size=(n_resamples, e))
+    # counts[b, i]: how often resample b drew experiment i; its mean curve is counts @ rows / e.
+    flat = (index + e * np.arange(n_resamples)[:, None]).ravel()
+    counts = np.bincount(flat, minlength=n_resamples * e).reshape(n_resamples, e)
+    curves = counts @ rows / e
+    values = np.array([fn(curve) for curve in curves], dtype=np.float64)
+    defined = np.isfinite(values)
+    if not defined.any():
+        return CurveInterval(estimate, float("nan"), float("nan"), 0.0)
+    alpha = 100.0 * (1.0 - confidence) / 2.0
+    low, high = np.percentile(values[defined], [alpha, 100.0 - alpha])
+    return CurveInterval(estimate, float(low), float(high), float(defined.mean()))

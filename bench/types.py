@@ -1,0 +1,164 @@
+"""Plugin interfaces. The leading axis of every array is the batch of experiments (seeds).
+
+B experiments step together, one row per seed: states ``(B, n)``, actions ``(B, m)``,
+rewards ``(B,)``. Nothing in a plant, reward or learner reduces over axis 0, so row i depends
+on seed i alone and any grouping of seeds into batches gives bit-identical results.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, ClassVar, Protocol, runtime_checkable
+
+import numpy as np
+
+from bench.errors import ContractError
+
+
+@dataclass(frozen=True)
+class ArraySpec:
+    """What one row of a batched array holds: ``(B, *shape)`` float64 values.
+
+    ``names`` and ``units`` label each column (``phi``/``rad``); ``wrap`` marks the columns
+    that are angles wrapped to (−π, π]; ``low``/``high`` are bounds (±inf where unbounded).
+    """
+
+    names: tuple[str, ...]
+    units: tuple[str, ...]
+    low: tuple[float, ...]
+    high: tuple[float, ...]
+    wrap: tuple[bool, ...] = ()
+
+    def __post_init__(self) -> None:
+        n = len(self.names)
+        wrap = self.wrap or (False,) * n
+        object.__setattr__(self, "wrap", tuple(bool(w) for w in wrap))
+        for field in ("units", "low", "high", "wrap"):
+            if len(getattr(self, field)) != n:
+                raise ContractError(f"ArraySpec {field} has {len(getattr(self, field))} "
+                                    f"entries for {n} names", "give one per column")
+
+    @property
+    def size(self) -> int:
+        return len(self.names)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return (self.size,)
+
+    @property
+    def low_array(self) -> np.ndarray:
+        return np.asarray(self.low, dtype=np.float64)
+
+    @property
+    def high_array(self) -> np.ndarray:
+        return np.asarray(self.high, dtype=np.float64)
+
+    def validate(self, array: Any, batch: int, what: str = "array") -> np.ndarray:
+        """Return ``array`` if it is a float64 ``(batch, size)`` array, else raise ContractError."""
+        if not isinstance(array, np.ndarray):
+            raise ContractError(f"{what} is a {type(array).__name__}, not a numpy array",
+                                "return np.ndarray")
+        if array.shape != (batch, self.size):
+            raise ContractError(f"{what} has shape {array.shape}, expected {(batch, self.size)}",
+                                "keep the batch axis first")
+        if array.dtype != np.float64:
+            raise ContractError(f"{what} has dtype {array.dtype}, expected float64",
+                                "compute in float64")
+        return array
+
+
+@dataclass(frozen=True)
+class Transition:
+    """One batched step ``x_k --u_k--> x_{k+1}`` with reward ``r_{k+1}``, as a learner sees it.
+
+    ``explore`` is False in the final (greedy) trial: no exploration and no actor update.
+    ``active`` is False for rows that diverged earlier; a learner leaves their state alone.
+    """
+
+    x: np.ndarray
+    u: np.ndarray
+    reward: np.ndarray
+    x_next: np.ndarray
+    step: int
+    trial: int
+    explore: bool
+    active: np.ndarray
+
+
+@runtime_checkable
+class Plant(Protocol):
+    """A batched, deterministic plant. ``step`` saturates u, is pure and draws no random numbers."""
+
+    Config: ClassVar[type]
+    VERSION: ClassVar[str]
+    dt: float
+    state_spec: ArraySpec
+    action_spec: ArraySpec
+
+    def __init__(self, config: Any) -> None: ...
+
+    def initial_state(self, rngs: Sequence[np.random.Generator]) -> np.ndarray:
+        """``(len(rngs), n)`` start states; row i may draw only from ``rngs[i]``."""
+        ...
+
+    def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """``x_{k+1}`` of shape (B, n) from x (B, n) and u (B, m); new array, inputs untouched."""
+        ...
+
+
+@runtime_checkable
+class Reward(Protocol):
+    """``r_{k+1} = ρ(x_k, u_k, x_{k+1})``, batched: returns ``(B,)``."""
+
+    Config: ClassVar[type]
+    VERSION: ClassVar[str]
+
+    def __init__(self, config: Any, state_spec: ArraySpec, action_spec: ArraySpec) -> None: ...
+
+    def __call__(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray) -> np.ndarray: ...
+
+    def components(self, x: np.ndarray, u: np.ndarray,
+                   x_next: np.ndarray) -> dict[str, np.ndarray]:
+        """The additive parts of the reward (they sum to ``__call__``), each ``(B,)``."""
+        ...
+
+    def action_gradient(self, u: np.ndarray) -> np.ndarray:
+        """∂ρ/∂u at actions ``u`` (B, m): the action term's gradient (zero when P = 0)."""
+        ...
+
+
+@runtime_checkable
+class Learner(Protocol):
+    """A batched learner, built from the plant's specs and its own per-seed RNG streams.
+
+    ``rngs[i]`` (exploration) and ``init_rngs[i]`` (initialisation) belong to seed i; row i of
+    every array a learner returns may depend on those and on row i of its inputs only.
+    Bounds come from the specs, never restated. ``reward`` is given so that a model-based
+    learner can use ``reward.action_gradient`` (∂ρ/∂u); a learner never calls it for rewards.
+    """
+
+    Config: ClassVar[type]
+    VERSION: ClassVar[str]
+
+    def __init__(self, config: Any, state_spec: ArraySpec, action_spec: ArraySpec,
+                 rngs: Sequence[np.random.Generator],
+                 init_rngs: Sequence[np.random.Generator], reward: Reward) -> None: ...
+
+    def reset_trial(self, trial: int, explore: bool) -> None:
+        """Start trial ``trial`` (0-based); ``explore`` is False for the final greedy trial."""
+        ...
+
+    def act(self, x: np.ndarray, explore: bool) -> np.ndarray:
+        """Actions ``(B, m)`` within the action bounds."""
+        ...
+
+    def update(self, transition: Transition) -> dict[str, np.ndarray]:
+        """Learn from one step; returns per-seed diagnostics, each ``(B,)`` (may be empty)."""
+        ...
+
+
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Wrap angles to (−π, π]."""
+    return np.pi - np.mod(np.pi - a, 2.0 * np.pi)

@@ -1,0 +1,3 @@
+"""rewardlab's learners (one module per learner), registered under ``rewardlab.learners``."""
+
+__rewardlab__ = True

@@ -1,0 +1,114 @@
+"""The 1-DOF robot arm of Engel et al. (``001_04568ab9104054c1``), Eq. (6) and Table 1.
+
+    J ω̇ = M g l sin φ − (b + K²/R) ω + (K/R) u,    φ̇ = ω        (Eq. (6))
+
+φ = 0 points up, φ = π hangs down. The input is held over the sample (zero-order hold),
+saturated to ±u_max, and integrated by classical RK4 with ``substeps`` sub-steps per sample,
+as the original code does; φ is wrapped to (−π, π] after each sample, ω is not.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from bench.errors import ConfigError
+from bench.types import ArraySpec, wrap_angle
+
+
+@dataclass(frozen=True)
+class ArmConfig:
+    """Table 1 of the paper; every constant can be overridden from a grid file."""
+
+    J: float = 1.91e-4
+    """Arm and payload inertia [kg m²] (Table 1)."""
+    M: float = 5.50e-2
+    """Payload mass [kg] (Table 1)."""
+    g: float = 9.81
+    """Acceleration due to gravity [m/s²] (Table 1)."""
+    l: float = 4.20e-2  # noqa: E741 - the paper's symbol
+    """Robot arm length [m] (Table 1)."""
+    b: float = 3e-6
+    """Damping [N m s] (Table 1)."""
+    K: float = 5.36e-2
+    """Torque constant [N m / A] (Table 1)."""
+    R: float = 9.50
+    """Rotor resistance [Ω] (Table 1)."""
+    dt: float = 0.02
+    """Sampling period T_s [s] (Table 1)."""
+    u_max: float = 10.0
+    """Input saturation [V] (Sec. 3: the motor voltage ranges from −10 V to +10 V)."""
+    substeps: int = 10
+    """RK4 sub-steps per sample (the original code's integrator)."""
+    phi0: float = float(np.pi)
+    """Start angle [rad]: x_0 = [π, 0] (Sec. 3, pointing down)."""
+    omega0: float = 0.0
+    """Start angular velocity [rad/s]."""
+
+    def __post_init__(self) -> None:
+        for name in ("J", "R", "dt", "u_max"):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"plant arm: {name} must be > 0, got {getattr(self, name)}",
+                                  f"set a positive {name}")
+        if self.substeps < 1:
+            raise ConfigError(f"plant arm: substeps must be >= 1, got {self.substeps}",
+                              "set substeps to 1 or more")
+
+
+class Arm:
+    """Batched 1-DOF arm: x = [φ, ω] of shape (B, 2), u = [voltage] of shape (B, 1)."""
+
+    Config = ArmConfig
+    VERSION = "1"
+
+    def __init__(self, config: ArmConfig) -> None:
+        self.config = config
+        self.dt = config.dt
+        self.state_spec = ArraySpec(names=("phi", "omega"), units=("rad", "rad/s"),
+                                    low=(-np.pi, -np.inf), high=(np.pi, np.inf),
+                                    wrap=(True, False))
+        self.action_spec = ArraySpec(names=("u",), units=("V",), low=(-config.u_max,),
+                                     high=(config.u_max,))
+        c = config
+        self._a_grav = c.M * c.g * c.l / c.J
+        self._a_damp = (c.b + c.K * c.K / c.R) / c.J
+        self._a_in = (c.K / c.R) / c.J
+
+    def holding_voltage(self, phi: float) -> float:
+        """The u that balances gravity at rest at angle φ (Eq. (6) with ω̇ = ω = 0)."""
+        c = self.config
+        return -c.M * c.g * c.l * c.R * np.sin(phi) / c.K
+
+    def initial_state(self, rngs: Sequence[np.random.Generator]) -> np.ndarray:
+        x0 = np.empty((len(rngs), 2))
+        x0[:, 0] = self.config.phi0
+        x0[:, 1] = self.config.omega0
+        return x0
+
+    def derivative(self, phi: np.ndarray, omega: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """ω̇ of Eq. (6), elementwise."""
+        return self._a_grav * np.sin(phi) - self._a_damp * omega + self._a_in * u
+
+    def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """One sample: saturate u, hold it, RK4 with ``substeps`` sub-steps, wrap φ."""
+        u = np.clip(u[:, 0], -self.config.u_max, self.config.u_max)
+        h = self.dt / self.config.substeps
+        phi = x[:, 0].copy()
+        omega = x[:, 1].copy()
+        f = self.derivative
+        for _ in range(self.config.substeps):
+            k1p, k1w = omega, f(phi, omega, u)
+            k2p = omega + 0.5 * h * k1w
+            k2w = f(phi + 0.5 * h * k1p, k2p, u)
+            k3p = omega + 0.5 * h * k2w
+            k3w = f(phi + 0.5 * h * k2p, k3p, u)
+            k4p = omega + h * k3w
+            k4w = f(phi + h * k3p, k4p, u)
+            phi = phi + (h / 6.0) * (k1p + 2.0 * k2p + 2.0 * k3p + k4p)
+            omega = omega + (h / 6.0) * (k1w + 2.0 * k2w + 2.0 * k3w + k4w)
+        out = np.empty_like(x)
+        out[:, 0] = wrap_angle(phi)
+        out[:, 1] = omega
+        return out
