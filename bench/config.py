@@ -88,7 +88,7 @@ def build(cls: type, params: dict[str, Any], where: str) -> Any:
         if key not in names:
             raise ConfigError(
                 f"unknown parameter '{key}' for {where}.{did_you_mean(key, names)}",
-                f"known parameters: {', '.join(names) or '(none)'}")
+                f"Known parameters: {', '.join(names) or '(none)'}")
         kwargs[key] = _coerce(value, hints[key], f"{where}.{key}")
     try:
         return cls(**kwargs)

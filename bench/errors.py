@@ -12,7 +12,8 @@ class RewardlabError(Exception):
     def __init__(self, problem: str, fix: str = "") -> None:
         self.problem = problem
         self.fix = fix
-        text = problem if not fix else f"{problem}; {fix}"
+        sep = " " if problem.rstrip().endswith((".", "?", "!")) else "; "
+        text = problem if not fix else f"{problem}{sep}{fix}"
         super().__init__(" ".join(text.split()))
 
 

@@ -146,7 +146,7 @@ class Grid:
         for key in doc:
             if key not in TOP_KEYS:
                 raise GridError(f"{where}: unknown key '{key}'.{did_you_mean(key, TOP_KEYS)}",
-                                f"known keys: {', '.join(TOP_KEYS)}")
+                                f"Known keys: {', '.join(TOP_KEYS)}")
         _check_finite(doc, where)
         name = doc.get("name")
         if not isinstance(name, str) or not name or not all(

@@ -12,10 +12,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from bench.errors import ConfigError
-from bench.types import ArraySpec, wrap_angle
+from bench.types import ArraySpec
 
 
 @dataclass(frozen=True)
@@ -93,22 +94,29 @@ class Arm:
 
     def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """One sample: saturate u, hold it, RK4 with ``substeps`` sub-steps, wrap φ."""
-        u = np.clip(u[:, 0], -self.config.u_max, self.config.u_max)
-        h = self.dt / self.config.substeps
-        phi = x[:, 0].copy()
-        omega = x[:, 1].copy()
-        f = self.derivative
-        for _ in range(self.config.substeps):
-            k1p, k1w = omega, f(phi, omega, u)
+        out = np.empty_like(x)
+        _rk4_rows(x, u, out, self._a_grav, self._a_damp, self._a_in, self.config.u_max,
+                  self.dt / self.config.substeps, self.config.substeps)
+        return out
+
+
+@numba.njit(cache=True)
+def _rk4_rows(x, u, out, a_grav, a_damp, a_in, u_max, h, substeps):  # pragma: no cover - jit
+    # Scalar code per row: a row's result cannot depend on the batch (no SIMD tails).
+    for i in range(x.shape[0]):
+        v = min(max(u[i, 0], -u_max), u_max)
+        phi = x[i, 0]
+        omega = x[i, 1]
+        for _ in range(substeps):
+            k1p = omega
+            k1w = a_grav * np.sin(phi) - a_damp * omega + a_in * v
             k2p = omega + 0.5 * h * k1w
-            k2w = f(phi + 0.5 * h * k1p, k2p, u)
+            k2w = a_grav * np.sin(phi + 0.5 * h * k1p) - a_damp * k2p + a_in * v
             k3p = omega + 0.5 * h * k2w
-            k3w = f(phi + 0.5 * h * k2p, k3p, u)
+            k3w = a_grav * np.sin(phi + 0.5 * h * k2p) - a_damp * k3p + a_in * v
             k4p = omega + h * k3w
-            k4w = f(phi + h * k3p, k4p, u)
+            k4w = a_grav * np.sin(phi + h * k3p) - a_damp * k4p + a_in * v
             phi = phi + (h / 6.0) * (k1p + 2.0 * k2p + 2.0 * k3p + k4p)
             omega = omega + (h / 6.0) * (k1w + 2.0 * k2w + 2.0 * k3w + k4w)
-        out = np.empty_like(x)
-        out[:, 0] = wrap_angle(phi)
-        out[:, 1] = omega
-        return out
+        out[i, 0] = np.pi - np.mod(np.pi - phi, 2.0 * np.pi)  # wrap to (-pi, pi]
+        out[i, 1] = omega

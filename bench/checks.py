@@ -1,0 +1,194 @@
+"""A contract checker for plugins, in the spirit of Gymnasium's env checker.
+
+Each ``check_*`` raises :class:`~bench.errors.ContractError` naming the broken rule:
+shapes, dtypes, finiteness, determinism, batch invariance (a batch of B rows equals B
+single-row calls, bit for bit), saturation, and no memory shared between inputs and outputs.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from bench.errors import ContractError
+from bench.seeding import Role, generators
+from bench.types import ArraySpec, Transition
+
+BASE_SEED = 12345
+
+
+def _fail(who: str, rule: str, detail: str) -> None:
+    raise ContractError(f"{who} breaks the '{rule}' rule: {detail}", "fix the plugin")
+
+
+def _check_array(who: str, what: str, arr: Any, shape: tuple[int, ...]) -> None:
+    if not isinstance(arr, np.ndarray):
+        _fail(who, "ndarray", f"{what} is a {type(arr).__name__}")
+    if arr.shape != shape:
+        _fail(who, "shape", f"{what} has shape {arr.shape}, expected {shape}")
+    if arr.dtype != np.float64:
+        _fail(who, "dtype", f"{what} has dtype {arr.dtype}, expected float64")
+    if not np.isfinite(arr).all():
+        _fail(who, "finite", f"{what} has non-finite values")
+
+
+def _no_shared(who: str, out: np.ndarray, *inputs: np.ndarray) -> None:
+    for i, x in enumerate(inputs):
+        if np.shares_memory(out, x):
+            _fail(who, "no shared memory", f"the output shares memory with input {i}")
+
+
+def sample_states(spec: ArraySpec, rng: np.random.Generator, batch: int,
+                  scale: float = 5.0) -> np.ndarray:
+    """Random states within the spec's bounds (±scale where a bound is infinite)."""
+    low = np.where(np.isfinite(spec.low_array), spec.low_array, -scale)
+    high = np.where(np.isfinite(spec.high_array), spec.high_array, scale)
+    return low + rng.random((batch, spec.size)) * (high - low)
+
+
+def check_specs(who: str, plant: Any) -> None:
+    for name in ("state_spec", "action_spec"):
+        if not isinstance(getattr(plant, name, None), ArraySpec):
+            _fail(who, "specs", f"{name} is not a bench.types.ArraySpec")
+    if not (isinstance(plant.dt, float) and plant.dt > 0):
+        _fail(who, "dt", f"dt must be a positive float, got {plant.dt!r}")
+
+
+def check_plant(plant_cls: Any, config: Any = None, batch: int = 6, steps: int = 5) -> None:
+    who = f"plant {plant_cls.__name__}"
+    plant = plant_cls(config if config is not None else plant_cls.Config())
+    check_specs(who, plant)
+    ss, aspec = plant.state_spec, plant.action_spec
+    seeds = list(range(batch))
+    x0 = plant.initial_state(generators(BASE_SEED, seeds, Role.PLANT_INIT))
+    _check_array(who, "initial_state", x0, (batch, ss.size))
+    again = plant.initial_state(generators(BASE_SEED, seeds, Role.PLANT_INIT))
+    if not np.array_equal(x0, again):
+        _fail(who, "determinism", "initial_state differs for the same generators")
+    for i in range(batch):
+        one = plant.initial_state(generators(BASE_SEED, [i], Role.PLANT_INIT))
+        if not np.array_equal(one[0], x0[i]):
+            _fail(who, "batch invariance", f"initial_state row {i} depends on the batch")
+    rng = np.random.default_rng(0)
+    x = sample_states(ss, rng, batch)
+    for _ in range(steps):
+        u = sample_states(aspec, rng, batch) * 1.5  # also beyond the bounds: must saturate
+        x_in, u_in = x.copy(), u.copy()
+        x1 = plant.step(x, u)
+        _check_array(who, "step(x, u)", x1, (batch, ss.size))
+        if not (np.array_equal(x, x_in) and np.array_equal(u, u_in)):
+            _fail(who, "pure", "step modified its inputs")
+        _no_shared(who, x1, x, u)
+        if not np.array_equal(x1, plant.step(x, u)):
+            _fail(who, "determinism", "step differs for the same inputs")
+        clipped = np.clip(u, aspec.low_array, aspec.high_array)
+        if not np.array_equal(x1, plant.step(x, clipped)):
+            _fail(who, "saturation", "step(x, u) differs from step(x, clip(u, bounds))")
+        for i in range(batch):
+            if not np.array_equal(plant.step(x[i:i + 1], u[i:i + 1])[0], x1[i]):
+                _fail(who, "batch invariance", f"step row {i} depends on the other rows")
+        wrap = np.asarray(ss.wrap)
+        if wrap.any() and not ((x1[:, wrap] > -np.pi) & (x1[:, wrap] <= np.pi)).all():
+            _fail(who, "wrap", "a wrapped state column left (-pi, pi]")
+        x = x1
+
+
+def _reference_plant(plant_cls: Any) -> Any:
+    if plant_cls is None:
+        from bench import registry
+        plant_cls = registry.load("plant", "arm")
+    return plant_cls(plant_cls.Config())
+
+
+def check_reward(reward_cls: Any, config: Any = None, plant_cls: Any = None,
+                 batch: int = 6) -> None:
+    who = f"reward {reward_cls.__name__}"
+    plant = _reference_plant(plant_cls)
+    ss, aspec = plant.state_spec, plant.action_spec
+    reward = reward_cls(config if config is not None else reward_cls.Config(), ss, aspec)
+    rng = np.random.default_rng(1)
+    x = sample_states(ss, rng, batch)
+    u = sample_states(aspec, rng, batch)
+    x1 = plant.step(x, u)
+    ins = (x.copy(), u.copy(), x1.copy())
+    r = reward(x, u, x1)
+    _check_array(who, "reward", r, (batch,))
+    if not all(np.array_equal(a, b) for a, b in zip((x, u, x1), ins)):
+        _fail(who, "pure", "the reward modified its inputs")
+    _no_shared(who, r, x, u, x1)
+    if not np.array_equal(r, reward(x, u, x1)):
+        _fail(who, "determinism", "the reward differs for the same inputs")
+    for i in range(batch):
+        if not np.array_equal(reward(x[i:i + 1], u[i:i + 1], x1[i:i + 1])[0], r[i]):
+            _fail(who, "batch invariance", f"row {i} depends on the other rows")
+    if hasattr(reward, "components"):
+        parts = reward.components(x, u, x1)
+        for name, v in parts.items():
+            _check_array(who, f"component {name}", v, (batch,))
+        total = np.sum(list(parts.values()), axis=0)
+        if not np.allclose(total, r, rtol=1e-12, atol=1e-12):
+            _fail(who, "components", "the components do not sum to the reward")
+
+
+def check_learner(learner_cls: Any, config: Any = None, plant_cls: Any = None,
+                  reward_name: str = "quadratic", batch: int = 4, trials: int = 2,
+                  steps: int = 8) -> None:
+    """Drive the learner on a plant; a batch of B must equal B single-seed learners."""
+    from bench import registry
+    who = f"learner {learner_cls.__name__}"
+    plant = _reference_plant(plant_cls)
+    ss, aspec = plant.state_spec, plant.action_spec
+    reward_cls = registry.load("reward", reward_name)
+    reward = reward_cls(reward_cls.Config(), ss, aspec)
+    config = config if config is not None else learner_cls.Config()
+
+    def make(seeds: list[int]) -> Any:
+        return learner_cls(config, ss, aspec, generators(BASE_SEED, seeds, Role.LEARNER_EXPLORE),
+                           generators(BASE_SEED, seeds, Role.LEARNER_INIT), reward)
+
+    def drive(seeds: list[int]) -> list[np.ndarray]:
+        learner = make(seeds)
+        b = len(seeds)
+        out = []
+        for t in range(trials):
+            explore = t < trials - 1
+            learner.reset_trial(t, explore)
+            x = plant.initial_state(generators(BASE_SEED, seeds, Role.PLANT_INIT))
+            for k in range(steps):
+                x_in = x.copy()
+                u = learner.act(x, explore)
+                _check_array(who, "act(x)", u, (b, aspec.size))
+                if not np.array_equal(x, x_in):
+                    _fail(who, "pure", "act modified its input")
+                _no_shared(who, u, x)
+                if ((u < aspec.low_array) | (u > aspec.high_array)).any():
+                    _fail(who, "bounds", "act returned an action outside the action bounds")
+                x1 = plant.step(x, u)
+                r = reward(x, u, x1)
+                diag = learner.update(Transition(x=x, u=u, reward=r, x_next=x1, step=k, trial=t,
+                                                 explore=explore, active=np.ones(b, bool)))
+                if not isinstance(diag, dict):
+                    _fail(who, "diagnostics", "update must return a dict of (B,) arrays")
+                for name, v in diag.items():
+                    _check_array(who, f"diagnostic {name}", np.asarray(v, dtype=np.float64),
+                                 (b,))
+                out.append(u.copy())
+                x = x1
+        return out
+
+    seeds = list(range(batch))
+    batched = drive(seeds)
+    if not all(np.array_equal(a, b) for a, b in zip(batched, drive(seeds))):
+        _fail(who, "determinism", "two runs with the same seeds differ")
+    for i in seeds:
+        single = drive([i])
+        for k, (a, b) in enumerate(zip(batched, single)):
+            if not np.array_equal(a[i], b[0]):
+                _fail(who, "batch invariance", f"seed {i} step {k} depends on the batch")
+
+
+def check_registered(kind: str, name: str) -> None:
+    from bench import registry
+    klass = registry.load(kind, name)
+    {"plant": check_plant, "reward": check_reward, "learner": check_learner}[kind](klass)

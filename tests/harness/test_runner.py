@@ -1,0 +1,123 @@
+"""The runner: batch invariance, divergence, error records, trial records."""
+
+import numpy as np
+import pytest
+
+from bench import registry, runner, store
+from bench.executor import Job, plan, run_grid
+from bench.grid import Grid, resolve_all
+from learners.uniform import UniformRandom
+
+GRID = """
+name = "rt"
+seed = 11
+experiments = 5
+trials = 3
+steps = 20
+discount = 0.9
+[plant]
+name = "arm"
+[learner]
+name = "random"
+[reward]
+name = "absolute"
+"""
+
+
+def cell(text=GRID):
+    return resolve_all(Grid.parse(text))[0]
+
+
+def test_batch_grouping_never_changes_a_row():
+    c = cell()
+    whole = runner.run(c, [0, 1, 2, 3, 4])
+    for i in range(5):
+        one = runner.run(c, [i])
+        assert np.array_equal(one.states[0], whole.states[i])
+        assert np.array_equal(one.actions[0], whole.actions[i])
+        assert np.array_equal(one.rewards[0], whole.rewards[i])
+    pair = runner.run(c, [3, 1])
+    assert np.array_equal(pair.states[0], whole.states[3])
+
+
+def test_trial_records_are_the_sums_of_the_step_rewards():
+    t = runner.run(cell(), [0, 1])
+    assert np.array_equal(t.returns, t.rewards.sum(axis=2))
+    disc = (t.rewards * 0.9 ** np.arange(20)).sum(axis=2)
+    assert np.allclose(t.discounted, disc)
+    assert np.allclose(sum(t.components.values()), t.rewards)
+    # x_{k+1} = plant.step(x_k, u_k) along the stored trajectory
+    P = registry.load("plant", "arm")
+    p = P(P.Config())
+    assert np.array_equal(p.step(t.states[:, 1, 4], t.actions[:, 1, 4]), t.states[:, 1, 5])
+
+
+class NanLearner(UniformRandom):
+    """Returns NaN for odd seeds from trial 1, step 7 on."""
+
+    def __init__(self, config, ss, aspec, rngs, init_rngs, reward=None):
+        super().__init__(config, ss, aspec, rngs, init_rngs, reward)
+        self.odd = np.array([g.integers(0, 2) for g in init_rngs]) == 1
+        self.trial = 0
+
+    def reset_trial(self, trial, explore):
+        self.trial, self.k = trial, 0
+
+    def act(self, x, explore):
+        u = super().act(x, explore)
+        if self.trial >= 1 and self.k >= 7:
+            u[self.odd] = np.nan
+        self.k += 1
+        return u
+
+
+class RaisingLearner(UniformRandom):
+    def act(self, x, explore):
+        raise RuntimeError("boom")
+
+
+@pytest.fixture
+def fake_plugins(monkeypatch):
+    monkeypatch.setitem(registry._cache, ("learner", "nan_test"), NanLearner)
+    monkeypatch.setitem(registry._cache, ("learner", "raise_test"), RaisingLearner)
+
+
+def test_diverged_seed_is_marked_and_stops_others_go_on(fake_plugins):
+    c = cell(GRID.replace('"random"', '"nan_test"'))
+    t = runner.run(c, [0, 1, 2, 3, 4])
+    ref = runner.run(cell(), [0, 1, 2, 3, 4])
+    odd = t.diverged
+    assert odd.any() and not odd.all()
+    assert (t.diverged_trial[odd] == 1).all()
+    assert np.isnan(t.returns[odd, 1:]).all() and np.isfinite(t.returns[odd, 0]).all()
+    assert np.array_equal(t.states[~odd], ref.states[~odd])  # the others are untouched
+
+
+def test_a_job_that_raises_is_an_error_record_and_the_grid_goes_on(fake_plugins, tmp_path):
+    text = GRID + '[grid]\nlearner.name = ["raise_test", "random"]\n'
+    summary = run_grid(Grid.parse(text), tmp_path, workers=1, progress="none")
+    assert summary.failed
+    bad, good = summary.cells
+    assert "boom" in summary.errors[bad.key][0]["error"]
+    assert (tmp_path / "rt" / bad.key / "errors.json").is_file()
+    assert store.completed_seeds(tmp_path / "rt" / good.key) == set(range(5))
+
+
+def test_stored_trajectories_round_trip(tmp_path):
+    g = Grid.parse(GRID)
+    run_grid(g, tmp_path, workers=1, progress="none")
+    c = resolve_all(g)[0]
+    back = store.load_trajectories(tmp_path / "rt" / c.key)
+    ref = runner.run(c, range(5))
+    for name in ("states", "actions", "rewards", "returns", "discounted", "diverged_trial"):
+        assert np.array_equal(getattr(back, name), getattr(ref, name)), name
+    assert back.info["dt"] == 0.02 and back.info["state_names"] == ["phi", "omega"]
+
+
+def test_planner_keeps_workers_busy():
+    jobs = plan({0: list(range(50)), 1: list(range(50)), 2: list(range(50))}, workers=2)
+    sizes = sorted(len(j.seeds) for j in jobs)
+    assert sum(sizes) == 150 and len(jobs) % 2 == 0
+    assert plan({0: [1, 2, 3]}, workers=1) == [Job(0, (1, 2, 3))]
+    seeds = sorted(s for j in plan({0: list(range(7))}, workers=3) for s in j.seeds)
+    assert seeds == list(range(7))
