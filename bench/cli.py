@@ -55,6 +55,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--experiments", type=_positive, default=None)
     s.add_argument("--trials", type=_positive, default=None)
     s.add_argument("--steps", type=_positive, default=None)
+    c = sub.add_parser("claims", help="check a paper's claims against stored results")
+    c.add_argument("paper", help="a paper folder under bench/papers (e.g. engel2014)")
+    c.add_argument("--results", default="results", help="results folder (default: results)")
     return p
 
 
@@ -119,7 +122,28 @@ def cmd_show(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "list": cmd_list, "show": cmd_show}
+def cmd_claims(args: argparse.Namespace) -> int:
+    from bench import claims
+    claims_file, verdicts = claims.check(args.paper, Path(args.results))
+    print(f"{claims_file.paper}: {claims_file.title}")
+    print(f"results: {Path(args.results) / claims_file.grid}\n")
+    print(claims.table(verdicts))
+    notes = [v for v in verdicts if v.claim.status == "deviates" or not v.expected or v.detail]
+    for v in notes:
+        if v.claim.status == "deviates":
+            print(f"\n{v.claim.id} deviates: {v.claim.deviation}")
+        if v.detail:
+            print(f"{v.claim.id}: {v.detail}")
+    unexpected = [v.claim.id for v in verdicts if not v.expected]
+    if unexpected:
+        print(f"\nrewardlab: claims not as recorded: {', '.join(unexpected)} (a 'reproduces' "
+              "claim that fails, or a 'deviates' claim that holds again: update claims.toml)",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
+COMMANDS = {"run": cmd_run, "list": cmd_list, "show": cmd_show, "claims": cmd_claims}
 
 
 def main(argv: list[str] | None = None) -> int:

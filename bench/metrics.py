@@ -154,6 +154,8 @@ def learning_rise_time(norm_curve: np.ndarray, trial_duration: float, c: int = 2
     ``arg max_j`` is read as the *first* trial j (1-based) where the condition holds. If
     R̄_f = R̄_1 the ratio is undefined and so is every τ_p. If R̄_f < R̄_1 the formula, applied as
     written, measures the fall. The result does not depend on the curve's normalisation.
+    Since R̄_f is a mean of the last c trials, one of them reaches 100 %: with R̄_f ≠ R̄_1 the
+    10 % and 90 % levels are always reached (only a level above 100 % can be missed).
     """
     curve = np.asarray(norm_curve, dtype=np.float64)
     if not np.isfinite(curve).all():
@@ -162,10 +164,11 @@ def learning_rise_time(norm_curve: np.ndarray, trial_duration: float, c: int = 2
     nan = float("nan")
     if r_f == r_1:
         return RiseTime(nan, nan, nan, 0, 0, False)
-    progress = (curve - r_1) / (r_f - r_1)
+    # (R̄_j − R̄_1)/(R̄_f − R̄_1) ≥ p/100, multiplied out (no overflow for a tiny R̄_f − R̄_1).
+    way, climbed = abs(r_f - r_1), (curve - r_1) * np.sign(r_f - r_1)
     trials, taus = [], []
     for p in levels:
-        reached = np.flatnonzero(progress >= p / 100.0)
+        reached = np.flatnonzero(climbed >= p / 100.0 * way)
         j = int(reached[0]) + 1 if reached.size else 0
         trials.append(j)
         taus.append(trial_duration * j if j else nan)
@@ -212,7 +215,7 @@ def steady_state_error(phi: np.ndarray, phi_target: float, last: int = 25) -> np
     if not 1 <= last <= phi.shape[-1]:
         raise MetricError(f"steady_state_error: last = {last} for {phi.shape[-1]} samples",
                           "use 1 <= last <= number of samples")
-    return np.abs(wrap_angle(phi_target - phi[:, -last:])).mean(axis=-1)
+    return np.abs(wrap_angle(phi_target - phi[..., -last:])).mean(axis=-1)
 
 
 class SteadyStateSummary(NamedTuple):
@@ -274,8 +277,9 @@ def step_response_metrics(phi: np.ndarray, phi0: float, phi_target: float, dt: f
     overshoot is max(0, max y − 1) (``step_info`` uses |max y| − 1, which reports an overshoot
     for a response that stays below −1). A diverged (non-finite) row gives NaN everywhere.
     """
-    y = normalised_response(phi, phi0, phi_target)
-    t = dt * np.arange(y.shape[-1])
+    y = np.atleast_2d(normalised_response(phi, phi0, phi_target))
+    n = y.shape[-1]
+    t = dt * np.arange(n)
     finite = np.isfinite(y).all(axis=-1)
     y = np.where(finite[:, None], y, 0.0)
 
@@ -284,10 +288,9 @@ def step_response_metrics(phi: np.ndarray, phi0: float, phi_target: float, dt: f
 
     t_low, t_high = first_time(y >= rise_limits[0]), first_time(y >= rise_limits[1])
     outside = np.abs(y - 1.0) >= settling_threshold
-    last_out = np.where(outside.any(axis=-1), y.shape[-1] - 1 - outside[:, ::-1].argmax(axis=-1),
-                        -1)
-    settle_index = last_out + 1
-    settling = np.where(settle_index < t.size, t[np.minimum(settle_index, t.size - 1)], np.nan)
+    inside_at_end = np.where(outside.any(axis=-1), outside[:, ::-1].argmax(axis=-1), n)
+    settle_index = n - inside_at_end  # the sample after the last one outside the band
+    settling = np.where(settle_index < n, t[np.minimum(settle_index, n - 1)], np.nan)
     overshoot = 100.0 * np.maximum(0.0, y.max(axis=-1) - 1.0)
     metrics = (t_high - t_low, settling, overshoot, t_high)
     return StepResponse(*(np.where(finite, m, np.nan) for m in metrics))

@@ -1,4 +1,6 @@
-"""A small statistical core in the spirit of rliable (Agarwal et al., 2021), on scipy.stats.bootstrap.
+"""A small statistical core in the spirit of rliable (Agarwal et al., 2021), on
+scipy.stats.bootstrap: bootstrap CIs of the mean, IQM and std, paired differences, and
+statistics of the mean learning curve (Appendix A of ``001_04568ab9104054c1``).
 
 Every function takes the numpy Generator it draws from (the caller takes it from the seed tree,
 ``bench.seeding.generator(base_seed, seed, Role.STATISTICS)``); there is no global RNG, so a
@@ -41,7 +43,7 @@ class CurveInterval(NamedTuple):
 
 
 def iqm(values: np.ndarray, axis: int = -1) -> np.ndarray:
-    """Interquartile mean: the mean of the middle 50 % (scipy's ``trim_mean(·, 0.25)``), as rliable."""
+    """Interquartile mean, as in rliable: the mean of the middle 50 % (``trim_mean(·, 0.25)``)."""
     return scipy.stats.trim_mean(values, 0.25, axis=axis)
 
 
@@ -60,18 +62,24 @@ def _values(values: np.ndarray, what: str) -> np.ndarray:
 
 def _bootstrap(data: tuple[np.ndarray, ...], statistic: Statistic, rng: np.random.Generator,
                confidence: float, n_resamples: int, method: str, paired: bool) -> Interval:
+    """scipy.stats.bootstrap, with two degenerate cases made explicit: if every resample gives
+    the same value (e.g. two identical paired cells) the interval is that point; if BCa is
+    undefined although the resamples differ (a constant jackknife, e.g. IQM of heavily tied
+    values) the interval is the percentile one of the same resamples."""
     estimate = float(statistic(*data, axis=-1))
-    with warnings.catch_warnings():
-        # Identical resampled statistics (e.g. identical paired cells) make BCa undefined;
-        # the interval is then the point itself, handled below.
+    with warnings.catch_warnings(), np.errstate(invalid="ignore", divide="ignore"):
         warnings.simplefilter("ignore", scipy.stats.DegenerateDataWarning)
         res = scipy.stats.bootstrap(data, statistic, n_resamples=n_resamples, vectorized=True,
                                     paired=paired, confidence_level=confidence, method=method,
                                     rng=rng)
-    if np.ptp(res.bootstrap_distribution) == 0.0:
+    resampled = res.bootstrap_distribution
+    if np.ptp(resampled) == 0.0:
         return Interval(estimate, estimate, estimate)
-    return Interval(estimate, float(res.confidence_interval.low),
-                    float(res.confidence_interval.high))
+    low, high = res.confidence_interval
+    if not (np.isfinite(low) and np.isfinite(high)):
+        alpha = 100.0 * (1.0 - confidence) / 2.0
+        low, high = np.percentile(resampled, [alpha, 100.0 - alpha])
+    return Interval(estimate, float(low), float(high))
 
 
 def bootstrap_ci(values: np.ndarray, rng: np.random.Generator, statistic: Statistic = np.mean,
