@@ -8,6 +8,8 @@
     trials = 200
     steps = 100
     discount = 0.97         # gamma of the discounted return in the trial records
+    continuing = false      # true: no reset between trials (a trial is a block of steps)
+    greedy_final = true     # the final trial is a greedy test (no exploration, no actor update)
 
     [plant]
     name = "arm"            # entry-point name; other keys are the plugin's parameters
@@ -41,7 +43,7 @@ from bench.errors import GridError, RewardlabError, did_you_mean
 PAPERS = Path(__file__).parent / "papers"
 SECTIONS = ("plant", "learner", "reward")
 TOP_KEYS = ("name", "description", "seed", "experiments", "trials", "steps", "discount",
-            *SECTIONS, "grid")
+            "continuing", "greedy_final", *SECTIONS, "grid")
 KIND_OF = {"plant": "plant", "learner": "learner", "reward": "reward"}
 KEY_LENGTH = 16  # hex digits of the sha256 that name a cell's folder
 
@@ -122,6 +124,8 @@ class Grid:
     trials: int
     steps: int
     discount: float
+    continuing: bool
+    greedy_final: bool
     sections: dict[str, dict[str, Any]] = field(compare=False)
     axes: tuple[tuple[str, tuple], ...]
     source: str = field(compare=False, repr=False)
@@ -168,6 +172,12 @@ class Grid:
                 0.0 <= discount <= 1.0):
             raise GridError(f"{where}: 'discount' must be a number in [0, 1], got {discount!r}",
                             "write discount = 0.97")
+        flags = {}
+        for key, default in (("continuing", False), ("greedy_final", True)):
+            flags[key] = doc.get(key, default)
+            if not isinstance(flags[key], bool):
+                raise GridError(f"{where}: '{key}' must be true or false, got {flags[key]!r}",
+                                f"write {key} = {str(default).lower()}")
         sections = {}
         for sec in SECTIONS:
             table = doc.get(sec)
@@ -202,6 +212,7 @@ class Grid:
             axes.append((axis, tuple(values)))
         return cls(name=name, description=description, base_seed=seed,
                    experiments=experiments, trials=trials, steps=steps, discount=float(discount),
+                   continuing=flags["continuing"], greedy_final=flags["greedy_final"],
                    sections=sections, axes=tuple(axes), source=text, path=path)
 
     def with_overrides(self, experiments: int | None = None,
@@ -230,7 +241,8 @@ class Grid:
     @property
     def schedule(self) -> dict[str, Any]:
         return {"base_seed": self.base_seed, "trials": self.trials, "steps": self.steps,
-                "discount": self.discount}
+                "discount": self.discount, "continuing": self.continuing,
+                "greedy_final": self.greedy_final}
 
 
 @dataclass(frozen=True)
@@ -258,6 +270,14 @@ class ResolvedCell:
     @property
     def discount(self) -> float:
         return self.document["schedule"]["discount"]
+
+    @property
+    def continuing(self) -> bool:
+        return self.document["schedule"]["continuing"]
+
+    @property
+    def greedy_final(self) -> bool:
+        return self.document["schedule"]["greedy_final"]
 
     @property
     def label(self) -> str:

@@ -4,6 +4,10 @@ Row i of every array is seed ``seeds[i]``; it draws only from that seed's stream
 grouping of seeds into batches gives bit-identical rows. A row whose state, action, reward or
 learner diagnostics become non-finite is marked diverged and stops: from then on its stored
 values are NaN, the plant is fed a finite stand-in state, and the learner sees it inactive.
+
+Episodic schedules (the default) reset the plant at the start of every trial; ``continuing``
+schedules reset it once and a trial is then a block of steps. With ``greedy_final`` the last
+trial is a greedy test: no exploration and no actor update.
 """
 
 from __future__ import annotations
@@ -24,7 +28,8 @@ class Trajectories:
     """Everything a cell's metrics need, for a batch of seeds (leading axis B).
 
     ``states[b, t, k]`` is x_k of trial t (k = 0 … steps); ``actions[b, t, k]`` is the applied
-    (saturated) u_k and ``rewards[b, t, k]`` is r_{k+1} = ρ(x_k, u_k, x_{k+1}).
+    (saturated) u_k and ``rewards[b, t, k]`` is r_{k+1} = ρ(x_k, u_k, x_{k+1}); ``events`` hold
+    the plant's events of that step.
     """
 
     seeds: np.ndarray                  # (B,) int64
@@ -37,6 +42,7 @@ class Trajectories:
     diverged_trial: np.ndarray         # (B,) first trial that diverged, -1 if none
     diagnostics: dict[str, np.ndarray] = field(default_factory=dict)  # name -> (B, T) means
     info: dict[str, Any] = field(default_factory=dict)
+    events: dict[str, np.ndarray] = field(default_factory=dict)  # name -> (B, T, S)
 
     @property
     def diverged(self) -> np.ndarray:
@@ -50,7 +56,8 @@ class Trajectories:
             components={k: v[rows] for k, v in self.components.items()},
             returns=self.returns[rows], discounted=self.discounted[rows],
             diverged_trial=self.diverged_trial[rows],
-            diagnostics={k: v[rows] for k, v in self.diagnostics.items()}, info=dict(self.info))
+            diagnostics={k: v[rows] for k, v in self.diagnostics.items()}, info=dict(self.info),
+            events={k: v[rows] for k, v in self.events.items()})
 
 
 def run(cell: ResolvedCell, seeds: Sequence[int],
@@ -64,8 +71,13 @@ def run(cell: ResolvedCell, seeds: Sequence[int],
 
     plant = classes["plant"](configs["plant"])
     sspec, aspec = plant.state_spec, plant.action_spec
+    ospec = getattr(plant, "observation_spec", sspec)
+    observe = getattr(plant, "observe", None)
+    event_names = tuple(getattr(plant, "event_names", ()))
+    if hasattr(plant, "bind_rngs"):
+        plant.bind_rngs(generators(base, seeds, Role.PLANT_EVENTS))
     reward = classes["reward"](configs["reward"], sspec, aspec)
-    learner = classes["learner"](configs["learner"], sspec, aspec,
+    learner = classes["learner"](configs["learner"], ospec, aspec,
                                  generators(base, seeds, Role.LEARNER_EXPLORE),
                                  generators(base, seeds, Role.LEARNER_INIT), reward)
     plant_rngs = generators(base, seeds, Role.PLANT_INIT)
@@ -76,25 +88,34 @@ def run(cell: ResolvedCell, seeds: Sequence[int],
     actions = np.full((B, T, S, m), np.nan)
     rewards = np.full((B, T, S), np.nan)
     components: dict[str, np.ndarray] = {}
+    events = {name: np.full((B, T, S), np.nan) for name in event_names}
     diag_sums: dict[str, np.ndarray] = {}
     diverged_trial = np.full(B, -1, dtype=np.int64)
     active = np.ones(B, dtype=bool)
     discounts = gamma ** np.arange(S)
+    x = safe = None
 
     for t in range(T):
-        explore = t < T - 1  # the final trial is a greedy test
-        x = sspec.validate(plant.initial_state(plant_rngs), B, "plant.initial_state")
-        safe = x.copy()
+        explore = not (cell.greedy_final and t == T - 1)
+        if t == 0 or not cell.continuing:
+            x = sspec.validate(plant.initial_state(plant_rngs), B, "plant.initial_state")
+            safe = x.copy()
         learner.reset_trial(t, explore)
         states[active, t, 0] = x[active]
+        obs = observe(x) if observe else x
         diag_trial: dict[str, np.ndarray] = {}
         for k in range(S):
-            u = np.clip(learner.act(x, explore), low, high)
-            x_next = plant.step(x, u)
-            r = reward(x, u, x_next)
-            parts = reward.components(x, u, x_next)
-            diag = learner.update(Transition(x=x, u=u, reward=r, x_next=x_next, step=k,
-                                             trial=t, explore=explore, active=active.copy()))
+            u = np.clip(learner.act(obs, explore), low, high)
+            if event_names:
+                x_next, ev = plant.step_events(x, u)
+            else:
+                x_next, ev = plant.step(x, u), {}
+            r = reward(x, u, x_next, ev)
+            parts = reward.components(x, u, x_next, ev)
+            obs_next = observe(x_next) if observe else x_next
+            diag = learner.update(Transition(x=obs, u=u, reward=r, x_next=obs_next, step=k,
+                                             trial=t, explore=explore, active=active.copy(),
+                                             events=ev))
             ok = np.isfinite(x_next).all(axis=1) & np.isfinite(u).all(axis=1) & np.isfinite(r)
             for v in diag.values():
                 ok &= np.isfinite(v)
@@ -103,11 +124,8 @@ def run(cell: ResolvedCell, seeds: Sequence[int],
                 diverged_trial[bad] = t
                 active &= ~bad
                 # The trial's earlier samples of a diverged seed are not a full trial: drop them.
-                states[bad, t] = np.nan
-                actions[bad, t] = np.nan
-                rewards[bad, t] = np.nan
-                for c in components.values():
-                    c[bad, t] = np.nan
+                for arr in (states, actions, rewards, *components.values(), *events.values()):
+                    arr[bad, t] = np.nan
             if active.all():
                 states[:, t, k + 1] = x_next
                 actions[:, t, k] = u
@@ -117,13 +135,16 @@ def run(cell: ResolvedCell, seeds: Sequence[int],
                 actions[active, t, k] = u[active]
                 rewards[active, t, k] = r[active]
                 x_next = np.where(active[:, None], x_next, safe)
+                obs_next = observe(x_next) if observe else x_next
             for name, value in parts.items():
                 components.setdefault(name, np.full((B, T, S), np.nan))[active, t, k] = \
                     value[active]
+            for name, value in ev.items():
+                events[name][active, t, k] = value[active]
             for name, v in diag.items():
                 acc = diag_trial.setdefault(name, np.zeros(B))
                 acc += np.where(active, v, 0.0)
-            x = x_next
+            x, obs = x_next, obs_next
         for name, acc in diag_trial.items():
             diag_sums.setdefault(name, np.full((B, T), np.nan))[active, t] = acc[active] / S
         if progress is not None:
@@ -136,9 +157,11 @@ def run(cell: ResolvedCell, seeds: Sequence[int],
         "state_names": list(sspec.names), "state_units": list(sspec.units),
         "state_wrap": list(sspec.wrap),
         "action_names": list(aspec.names), "action_units": list(aspec.units),
-        "component_names": list(components),
+        "component_names": list(components), "event_names": list(event_names),
         "gamma": gamma, "trials": T, "steps": S,
+        "continuing": cell.continuing, "greedy_final": cell.greedy_final,
     }
     return Trajectories(seeds=seeds, states=states, actions=actions, rewards=rewards,
                         components=components, returns=returns, discounted=discounted,
-                        diverged_trial=diverged_trial, diagnostics=diag_sums, info=info)
+                        diverged_trial=diverged_trial, diagnostics=diag_sums, info=info,
+                        events=events)

@@ -6,7 +6,7 @@
     OUT/<grid>/index.json                      cell key -> axis values, labels
     OUT/<grid>/<key>/cell.json                 the resolved cell (canonical, hashed into key)
     OUT/<grid>/<key>/meta.json                 versions, git commit, platform, wall time
-    OUT/<grid>/<key>/seeds/seed-000007.steps.parquet    every step of every trial
+    OUT/<grid>/<key>/seeds/seed-000007.steps.parquet    every step of every trial (and events)
     OUT/<grid>/<key>/seeds/seed-000007.trials.parquet   one record per trial
     OUT/<grid>/<key>/errors.json               error records of failed jobs, if any
 
@@ -125,6 +125,8 @@ def _step_table(traj: Trajectories, row: int) -> pa.Table:
     cols["reward"] = padded(traj.rewards[row])
     for name, value in traj.components.items():
         cols[f"reward.{name}"] = padded(value[row])
+    for name, value in traj.events.items():
+        cols[f"event.{name}"] = padded(value[row])
     return pa.table(cols)
 
 
@@ -274,6 +276,7 @@ def load_trajectories(folder: Path, seeds: Iterable[int] | None = None) -> Traje
     actions = np.empty((B, T, S, m))
     rewards = np.empty((B, T, S))
     comps = {c: np.empty((B, T, S)) for c in info["component_names"]}
+    events = {e: np.empty((B, T, S)) for e in info.get("event_names", [])}
     returns = np.empty((B, T))
     discounted = np.empty((B, T))
     diverged_trial = np.full(B, -1, dtype=np.int64)
@@ -292,6 +295,8 @@ def load_trajectories(folder: Path, seeds: Iterable[int] | None = None) -> Traje
         rewards[b] = st.column("reward").to_numpy().reshape(T, S + 1)[:, :S]
         for c in comps:
             comps[c][b] = st.column(f"reward.{c}").to_numpy().reshape(T, S + 1)[:, :S]
+        for e in events:
+            events[e][b] = st.column(f"event.{e}").to_numpy().reshape(T, S + 1)[:, :S]
         returns[b] = tr.column("return").to_numpy()
         discounted[b] = tr.column("discounted_return").to_numpy()
         div = tr.column("diverged").to_numpy(zero_copy_only=False)
@@ -302,4 +307,5 @@ def load_trajectories(folder: Path, seeds: Iterable[int] | None = None) -> Traje
                 diagnostics.setdefault(name[5:], np.empty((B, T)))[b] = tr.column(name).to_numpy()
     return Trajectories(seeds=np.asarray(chosen, dtype=np.int64), states=states, actions=actions,
                         rewards=rewards, components=comps, returns=returns, discounted=discounted,
-                        diverged_trial=diverged_trial, diagnostics=diagnostics, info=info)
+                        diverged_trial=diverged_trial, diagnostics=diagnostics, info=info,
+                        events=events)

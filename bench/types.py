@@ -8,7 +8,7 @@ on seed i alone and any grouping of seeds into batches gives bit-identical resul
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
@@ -73,6 +73,9 @@ class ArraySpec:
 class Transition:
     """One batched step ``x_k --u_k--> x_{k+1}`` with reward ``r_{k+1}``, as a learner sees it.
 
+    ``x`` and ``x_next`` are the plant's observations (its state unless the plant defines
+    ``observe``).
+
     ``explore`` is False in the final (greedy) trial: no exploration and no actor update.
     ``active`` is False for rows that diverged earlier; a learner leaves their state alone.
     """
@@ -85,6 +88,8 @@ class Transition:
     trial: int
     explore: bool
     active: np.ndarray
+    events: dict[str, np.ndarray] = field(default_factory=dict)
+    """The plant's events of this step (e.g. ``goal``, ``collision``), each ``(B,)``."""
 
 
 @runtime_checkable
@@ -108,6 +113,27 @@ class Plant(Protocol):
         ...
 
 
+class EventPlant(Plant, Protocol):
+    """Optional extensions of a plant (the runner uses whichever a plant has):
+
+    - ``observation_spec`` and ``observe(x) -> (B, o)``: what the learner sees (default: x);
+    - ``event_names`` and ``step_events(x, u) -> (x_next, {name: (B,) float64})``: a step that
+      also reports events (goal reached, collision), which rewards and metrics can use;
+    - ``bind_rngs(rngs)``: per-seed generators (role PLANT_EVENTS) for plants that draw during
+      a run (e.g. a new goal on arrival); row i draws from ``rngs[i]`` only.
+    """
+
+    observation_spec: ArraySpec
+    event_names: tuple[str, ...]
+
+    def observe(self, x: np.ndarray) -> np.ndarray: ...
+
+    def step_events(self, x: np.ndarray,
+                    u: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]: ...
+
+    def bind_rngs(self, rngs: Sequence[np.random.Generator]) -> None: ...
+
+
 @runtime_checkable
 class Reward(Protocol):
     """``r_{k+1} = ρ(x_k, u_k, x_{k+1})``, batched: returns ``(B,)``."""
@@ -117,10 +143,13 @@ class Reward(Protocol):
 
     def __init__(self, config: Any, state_spec: ArraySpec, action_spec: ArraySpec) -> None: ...
 
-    def __call__(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray) -> np.ndarray: ...
+    def __call__(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray,
+                 events: dict[str, np.ndarray] | None = None) -> np.ndarray:
+        """``events`` are the plant's events of the step (empty for plants without)."""
+        ...
 
-    def components(self, x: np.ndarray, u: np.ndarray,
-                   x_next: np.ndarray) -> dict[str, np.ndarray]:
+    def components(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray,
+                   events: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
         """The additive parts of the reward (they sum to ``__call__``), each ``(B,)``."""
         ...
 

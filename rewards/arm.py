@@ -70,8 +70,8 @@ class _SetPoint:
     def shape(self, e: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
-    def components(self, x: np.ndarray, u: np.ndarray,
-                   x_next: np.ndarray) -> dict[str, np.ndarray]:
+    def components(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray,
+                   events: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
         """Per-state-component terms (Eq. (8): the position and velocity parts) and the action
         term; they sum to the reward."""
         terms = -self._q * self.shape(self.error(x, x_next))
@@ -79,7 +79,8 @@ class _SetPoint:
         parts["action"] = -np.sum(self._p * u * u, axis=1)
         return parts
 
-    def __call__(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray) -> np.ndarray:
+    def __call__(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray,
+                 events: dict[str, np.ndarray] | None = None) -> np.ndarray:
         r = -np.sum(self._q * self.shape(self.error(x, x_next)), axis=1)
         if self._p.any():
             r = r - np.sum(self._p * u * u, axis=1)

@@ -121,3 +121,31 @@ def test_planner_keeps_workers_busy():
     assert plan({0: [1, 2, 3]}, workers=1) == [Job(0, (1, 2, 3))]
     seeds = sorted(s for j in plan({0: list(range(7))}, workers=3) for s in j.seeds)
     assert seeds == list(range(7))
+
+
+def test_continuing_schedule_does_not_reset_between_trials():
+    t = runner.run(cell(GRID.replace("discount = 0.9", "discount = 0.9\ncontinuing = true")),
+                   [0, 1])
+    assert np.array_equal(t.states[:, 1, 0], t.states[:, 0, -1])
+    assert np.array_equal(t.states[:, 2, 0], t.states[:, 1, -1])
+    episodic = runner.run(cell(), [0, 1])
+    assert np.array_equal(episodic.states[:, 1, 0], episodic.states[:, 0, 0])
+
+
+class ExploreRecorder(UniformRandom):
+    seen: list = []
+
+    def act(self, x, explore):
+        ExploreRecorder.seen.append(explore)
+        return super().act(x, explore)
+
+
+def test_final_trial_is_greedy_unless_switched_off(monkeypatch):
+    monkeypatch.setitem(registry._cache, ("learner", "rec_test"), ExploreRecorder)
+    text = GRID.replace('"random"', '"rec_test"')
+    ExploreRecorder.seen = []
+    runner.run(cell(text), [0])
+    assert ExploreRecorder.seen == [True] * 40 + [False] * 20
+    ExploreRecorder.seen = []
+    runner.run(cell(text.replace("discount = 0.9", "discount = 0.9\ngreedy_final = false")), [0])
+    assert all(ExploreRecorder.seen)
