@@ -58,6 +58,20 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("claims", help="check a paper's claims against stored results")
     c.add_argument("paper", help="a paper folder under bench/papers (e.g. engel2014)")
     c.add_argument("--results", default="results", help="results folder (default: results)")
+    rp = sub.add_parser("report", help="an HTML + Markdown report from stored results")
+    rp.add_argument("results", help="the results folder (as given to run --out)")
+    rp.add_argument("--paper", default="engel2014")
+    rp.add_argument("-o", "--output", required=True, help="folder for report.html, .md, PNGs")
+    n = sub.add_parser("nightly", help="run grids through the cache, report, compare with the "
+                                       "previous night (exit 1 on a regression)")
+    n.add_argument("grids", nargs="+")
+    n.add_argument("--out", required=True, help="nightly folder (results/ and <date>/ inside)")
+    n.add_argument("--force", action="store_true")
+    n.add_argument("--date", default=None, help="the night's name (default: today, UTC)")
+    n.add_argument("--workers", type=_positive, default=None)
+    n.add_argument("--claims", action="append", default=[], metavar="PAPER=PATH",
+                   help="check PAPER against another claims file")
+    n.add_argument("--progress", choices=("auto", "bar", "lines", "none"), default="auto")
     return p
 
 
@@ -143,7 +157,52 @@ def cmd_claims(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "list": cmd_list, "show": cmd_show, "claims": cmd_claims}
+def cmd_report(args: argparse.Namespace) -> int:
+    from reports.report import build
+    res = build(Path(args.results), args.paper, Path(args.output))
+    print(f"report: {res['out'] / 'report.html'} and report.md, {len(res['figures'])} figures "
+          f"({', '.join(res['figures'])}) in {res['seconds']:.1f} s")
+    return 0
+
+
+def cmd_nightly(args: argparse.Namespace) -> int:
+    import datetime as dt
+
+    from bench.nightly import nightly
+    overrides = {}
+    for item in args.claims:
+        paper, sep, path = item.partition("=")
+        if not sep or not path:
+            raise RewardlabError(f"--claims '{item}' is not PAPER=PATH",
+                                 "write e.g. --claims engel2014=my_claims.toml")
+        overrides[paper] = Path(path)
+    if args.date is not None:
+        try:
+            dt.date.fromisoformat(args.date)
+        except ValueError:
+            raise RewardlabError(f"--date '{args.date}' is not a date",
+                                 "write YYYY-MM-DD") from None
+    s = nightly(args.grids, Path(args.out), force=args.force, date=args.date,
+                workers=args.workers, progress=args.progress, claims_files=overrides)
+    computed = sum(n for g in s["grids"].values() for n in g["computed"].values())
+    print(f"nightly {s['date']}: {len(s['grids'])} grid(s), {computed} experiments computed; "
+          f"previous night: {s['previous'] or 'none'}")
+    for path in s["reports"].values():
+        print(f"  report: {path}")
+    for line in s["changed"]:
+        print(f"  changed: {line}")
+    for line in s["regressions"]:
+        print(f"  REGRESSION: {line}")
+    for line in s["unexpected"]:
+        print(f"  UNEXPECTED: {line}")
+    if s["regressions"] or s["unexpected"] or s["failed_jobs"]:
+        return 1
+    print("  no regression")
+    return 0
+
+
+COMMANDS = {"run": cmd_run, "list": cmd_list, "show": cmd_show, "claims": cmd_claims,
+            "report": cmd_report, "nightly": cmd_nightly}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -180,20 +180,14 @@ def write_errors(folder: Path, errors: list[dict[str, Any]]) -> None:
 
 def write_index(out: Path, grid_name: str, grid_source: str,
                 cells: Iterable[ResolvedCell]) -> None:
-    """The grid-level index: cell keys and their axis values, so one call loads a grid."""
+    """The grid-level index: the cells of the grid as last run, with their axis values, so one
+    call loads a grid. Cell folders of earlier versions of the grid stay (a cache) unindexed."""
     gdir = grid_dir(out, grid_name)
-    index_path = gdir / "index.json"
-    known: dict[str, Any] = {}
-    if index_path.exists():
-        old = _read_json(index_path)
-        known = {c["key"]: c for c in old.get("cells", [])} if isinstance(old, dict) else {}
-    for c in cells:
-        known[c.key] = {"key": c.key, "label": c.label, "axes": {k: v for k, v in c.axes},
-                        "plant": c.document["plant"]["name"],
-                        "learner": c.document["learner"]["name"],
-                        "reward": c.document["reward"]["name"]}
-    atomic.write_text(index_path, json.dumps({"grid": grid_name, "cells": list(known.values())},
-                                             indent=2) + "\n")
+    entries = [{"key": c.key, "label": c.label, "axes": {k: v for k, v in c.axes},
+                "plant": c.document["plant"]["name"], "learner": c.document["learner"]["name"],
+                "reward": c.document["reward"]["name"]} for c in cells]
+    atomic.write_text(gdir / "index.json", json.dumps({"grid": grid_name, "cells": entries},
+                                                      indent=2) + "\n")
     atomic.write_text(gdir / "grid.toml", grid_source)
 
 

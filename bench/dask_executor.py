@@ -1,0 +1,91 @@
+"""The scale-out executor: the same (cell, seed chunk) jobs as tasks on a Dask cluster.
+
+Without a scheduler address it starts a ``distributed.LocalCluster`` of worker processes on
+loopback (one thread each, dashboard off); with ``tcp://HOST:PORT`` it connects to an existing
+cluster (``dask scheduler`` + ``dask worker``, or dask-jobqueue on SLURM). Workers compute and
+return the arrays; this process, which owns the results folder, writes them, so workers need no
+shared filesystem. A task whose worker dies is rescheduled by Dask; a task that raises is retried
+``retries`` times before it becomes an error record. Results are bit-identical to the local
+executor: the job function and the seeds are the same.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from typing import Any
+
+from bench.errors import RewardlabError
+
+INSTALL_HINT = "install the extra: pip install 'rewardlab[dask]'"
+
+
+def _require_distributed() -> Any:
+    try:
+        import distributed
+    except ImportError:
+        raise RewardlabError("the dask executor needs dask.distributed, which is not installed",
+                             INSTALL_HINT) from None
+    return distributed
+
+
+def run_job_or_raise(cell: Any, job: Any) -> Any:
+    """Run one job on a worker; an exception propagates so that Dask retries the task."""
+    from bench.executor import THREAD_VARS, execute_job
+    for var in THREAD_VARS:
+        os.environ.setdefault(var, "1")
+    outcome = execute_job(cell, job, progress=lambda steps: None)
+    if outcome.error is not None:
+        raise RuntimeError(outcome.error)
+    return outcome
+
+
+def run_dask(cells: list[Any], jobs: list[Any], workers: int, scheduler: str | None,
+             finish: Callable[[Any], None], advance: Callable[[int], None],
+             retries: int = 2) -> None:
+    """Submit every job, write each outcome (``finish``) as it arrives."""
+    distributed = _require_distributed()
+    from bench.executor import THREAD_VARS, JobOutcome
+
+    cluster = None
+    if scheduler is None:
+        saved = {v: os.environ.get(v) for v in THREAD_VARS}
+        os.environ.update({v: "1" for v in THREAD_VARS})
+        try:
+            cluster = distributed.LocalCluster(n_workers=max(1, min(workers, len(jobs))),
+                                               threads_per_worker=1, processes=True,
+                                               host="127.0.0.1", dashboard_address=None,
+                                               silence_logs=40)
+        finally:
+            for v, old in saved.items():
+                if old is None:
+                    os.environ.pop(v, None)
+                else:
+                    os.environ[v] = old
+        client = distributed.Client(cluster)
+    else:
+        try:
+            client = distributed.Client(scheduler, timeout="20s")
+        except OSError as err:
+            raise RewardlabError(f"cannot reach the Dask scheduler at {scheduler}: {err}",
+                                 "start it (dask scheduler) or check the address") from None
+    try:
+        futures = {}
+        for job in jobs:
+            fut = client.submit(run_job_or_raise, cells[job.cell], job, retries=retries,
+                                pure=False, key=f"rewardlab-{cells[job.cell].key}-"
+                                                f"{job.seeds[0]}-{job.seeds[-1]}")
+            futures[fut] = job
+        steps = {id(j): len(j.seeds) * cells[j.cell].trials * cells[j.cell].steps for j in jobs}
+        for fut in distributed.as_completed(list(futures)):
+            job = futures[fut]
+            try:
+                outcome = fut.result()
+            except Exception as err:  # noqa: BLE001 - retries exhausted: an error record
+                outcome = JobOutcome(job, error=f"{type(err).__name__}: {err}")
+            finish(outcome)
+            advance(steps[id(job)])
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()

@@ -1,0 +1,111 @@
+"""Reports from stored results, and nightly runs with regression detection."""
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from bench import claims, store
+from bench.cli import main
+from bench.executor import run_grid
+from bench.grid import Grid
+
+ENGEL = (Path(__file__).parents[2] / "bench" / "papers" / "engel2014" / "grid.toml").read_text()
+
+
+def small_engel(tmp_path: Path, learner: str = "random", extra: str = "") -> Path:
+    """The engel2014 grid with few seeds and trials (the report needs the grid's name)."""
+    text = re.sub(r'name = "fixed".*', f'name = "{learner}"{extra}', ENGEL)
+    text = text.replace("experiments = 50", "experiments = 6").replace("trials = 200",
+                                                                        "trials = 30")
+    path = tmp_path / f"engel-{learner}{len(extra)}.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("rep")
+    out = tmp / "results"
+    run_grid(Grid.load(small_engel(tmp)), out, workers=1, progress="none")
+    return out
+
+
+def test_report_writes_html_markdown_and_figures(results, tmp_path):
+    assert main(["report", str(results), "--paper", "engel2014", "-o", str(tmp_path)]) == 0
+    for name in ("report.html", "report.md", "fig3_8_step_responses.png",
+                 "fig7_learning_curves.png", "fig4_5_cumulative_parts.png",
+                 "fig6_normalised_discounted.png"):
+        assert (tmp_path / name).stat().st_size > 1000, name
+    html = (tmp_path / "report.html").read_text()
+    assert html.count("data:image/png;base64,") == 4  # self-contained
+    md = (tmp_path / "report.md").read_text()
+    assert "T3-quadratic" in md and "engel2014" in md and "```toml" in md
+
+
+def test_report_numbers_equal_the_claims_command(results, tmp_path, capsys):
+    main(["report", str(results), "--paper", "engel2014", "-o", str(tmp_path)])
+    capsys.readouterr()
+    main(["claims", "engel2014", "--results", str(results)])
+    printed = capsys.readouterr().out
+    _, verdicts = claims.check("engel2014", results)
+    table = claims.table(verdicts)
+    assert table in printed
+    assert table in (tmp_path / "report.md").read_text()
+    stored = json.loads((tmp_path / "claims.json").read_text())
+    assert [(c["id"], c["ours"], c["ci"]) for c in stored] == \
+        [(v.claim.id, v.ours, v.ci) for v in verdicts]
+
+
+def _forced_claims(tmp_path: Path, results: Path, factor: float) -> Path:
+    cells = claims.load_cells(results, "engel2014")
+    ours = float(claims.steady_state_error(cells[0]).mean())
+    path = tmp_path / f"claims-{factor}.toml"
+    path.write_text(f'''paper = "engel2014"
+title = "forced"
+grid = "engel2014"
+[[claim]]
+id = "forced"
+kind = "within"
+metric = "steady_state_error"
+cells = {{ "reward.name" = "quadratic" }}
+paper = {ours * factor}
+tolerance = 0.5
+reason = "a test claim"
+status = "reproduces"
+''')
+    return path
+
+
+def test_nightly_twice_then_changed_cell_then_forced_claim(tmp_path, capsys):
+    grid = small_engel(tmp_path)
+    night = tmp_path / "nightly"
+    # night 1 computes, with a claims file that holds on these results
+    run_grid(Grid.load(grid), night / "results", workers=1, progress="none")
+    holds = _forced_claims(tmp_path, night / "results", 1.0)
+    args = ["nightly", str(grid), "--out", str(night), "--workers", "1", "--progress", "none",
+            "--claims", f"engel2014={holds}"]
+    assert main(args + ["--date", "2026-12-01"]) == 0
+    before = {p: p.stat().st_mtime_ns for p in (night / "results").rglob("*.parquet")}
+    assert main(args + ["--date", "2026-12-02"]) == 0
+    out = capsys.readouterr().out
+    assert "0 experiments computed" in out and "no regression" in out
+    assert {p: p.stat().st_mtime_ns for p in (night / "results").rglob("*.parquet")} == before
+    assert (night / "2026-12-02" / "engel2014" / "report.html").is_file()
+    # a copy of the grid with a changed learner parameter: its cells are reported as changed
+    changed = small_engel(tmp_path, "fixed", '\ngain = [10.0, 0.5]')
+    run_grid(Grid.load(changed), night / "results", workers=1, progress="none")
+    holds = _forced_claims(tmp_path, night / "results", 1.0)
+    assert main(["nightly", str(changed), "--out", str(night), "--workers", "1", "--progress",
+                 "none", "--date", "2026-12-03", "--claims", f"engel2014={holds}"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("configuration changed") == 3
+    # a claim forced to fail: its verdict changes, a regression, exit 1
+    fails = _forced_claims(tmp_path, night / "results", 100.0)
+    code = main(["nightly", str(changed), "--out", str(night), "--workers", "1", "--progress",
+                 "none", "--date", "2026-12-04", "--claims", f"engel2014={fails}"])
+    out = capsys.readouterr().out
+    assert code == 1 and "REGRESSION: claim engel2014/forced: holds -> fails" in out
+    summary = json.loads((night / "2026-12-04" / "summary.json").read_text())
+    assert summary["previous"] == "2026-12-03" and summary["regressions"]
