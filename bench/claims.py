@@ -16,6 +16,18 @@ Claim kinds (``kind``):
 - ``more_variable``: the standard deviation over experiments of ``metric`` in ``cells[0]`` exceeds
   that of every other cell (paired CI of each difference above 0), and the learning curve of
   ``cells[0]`` does not settle or settles later than every other's.
+
+Kinds of the navigation (reward-shaping) claims, whose thresholds are ours (the paper gives no
+numbers); their metrics read the plant's events and the learner's R̄ (:mod:`bench.nav_metrics`):
+
+- ``greater``: ``metric`` of ``cells[0]`` is above that of ``cells[1]``; the paired CI of the
+  difference lies above 0.
+- ``faster``: the curve metric (a time) of ``cells[0]`` is at most ``tolerance`` times that of
+  ``cells[1]``: the paired bootstrap CI of t_0 − tolerance · t_1 lies below 0.
+- ``settled``: the change of the mean ``metric`` curve (R̄) over the last 10 % of training
+  (least-squares slope × window length), relative to its level there, is below ``tolerance``.
+- ``matches``: the mean ``metric`` (R̄) over the last 10 % of training is within ``tolerance``
+  (relative) of the empirical reward per step of the same steps.
 """
 
 from __future__ import annotations
@@ -30,12 +42,13 @@ from typing import Any
 
 import numpy as np
 
-from bench import metrics, stats, store
+from bench import metrics, nav_metrics, stats, store
 from bench.errors import ResultsError, RewardlabError, did_you_mean
 from bench.grid import PAPERS
 from bench.seeding import Role, generator
 
-KINDS = ("within", "order", "less", "no_later", "more_variable")
+KINDS = ("within", "order", "less", "no_later", "more_variable", "greater", "faster", "settled",
+         "matches")
 STATUSES = ("reproduces", "deviates")
 CLAIM_KEYS = ("id", "kind", "metric", "cells", "paper", "unit", "tolerance", "reason", "status",
               "deviation", "source", "statement")
@@ -64,6 +77,10 @@ class CellData:
     dt: float
     steps: int
     _cache: dict[str, Any] = field(default_factory=dict, repr=False)
+    counts: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+    """Navigation cells: events per block (E, T), e.g. ``goal`` and ``collision``."""
+    diagnostics: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+    """Navigation cells: the learner's per-block diagnostics (E, T), e.g. ``avg_reward``."""
 
     @property
     def trial_duration(self) -> float:
@@ -134,7 +151,107 @@ CURVE: dict[str, Callable[[float], Callable[[np.ndarray], float]]] = {
     "learning_settling_time": _settling,
     "learning_rise_time": _rise,
 }
-METRICS = (*PER_EXPERIMENT, *CURVE)
+
+
+# ---------------------------------------------------------------- navigation metrics
+
+NAV_SHARE = 0.1
+"""The final window: the last 10 % of training (N2, N3, the final goal rate)."""
+NAV_WINDOW_STEPS = 5000
+"""Moving window of the goal-rate curve whose time to 80 % N1 measures [steps]."""
+NAV_FRACTION = 0.8
+"""N1: time to reach 80 % of the final goal rate."""
+
+
+def load_nav_cells(results: Path, grid: str) -> list[CellData]:
+    """Cells of a continuing navigation grid: per-block event counts, returns and diagnostics
+    only (the per-step states are not read)."""
+    import json
+
+    import pyarrow.parquet as pq
+    cells = []
+    for entry in store.read_index(results, grid):
+        folder = store.grid_dir(results, grid) / entry["key"]
+        record = store.read_cell(folder)
+        try:
+            info = json.loads((folder / "trajectory_info.json").read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            raise ResultsError(f"results of {folder} lack a readable trajectory_info.json",
+                               "rerun the grid") from None
+        T, S = int(info["trials"]), int(info["steps"])
+        events = list(info.get("event_names", []))
+        seeds = sorted(store.completed_seeds(folder, check=False))
+        if not seeds:
+            raise ResultsError(f"no complete seeds in {folder}", "run the grid first")
+        E = len(seeds)
+        returns = np.empty((E, T))
+        diverged = np.zeros(E, dtype=bool)
+        counts = {e: np.empty((E, T)) for e in events}
+        diags: dict[str, np.ndarray] = {}
+        for b, seed in enumerate(seeds):
+            steps_path, trials_path = store.seed_paths(folder, seed)
+            try:
+                tr = pq.read_table(trials_path)
+                st = pq.read_table(steps_path, columns=[f"event.{e}" for e in events])
+            except Exception:
+                raise ResultsError(f"results of seed {seed} in {folder} are corrupt",
+                                   "delete the seed's files, or rerun with --force") from None
+            returns[b] = tr.column("return").to_numpy()
+            diverged[b] = bool(tr.column("diverged").to_numpy(zero_copy_only=False).any())
+            for e in events:
+                counts[e][b] = st.column(f"event.{e}").to_numpy().reshape(T, S + 1)[:, :S] \
+                    .sum(axis=1)
+            for name in tr.column_names:
+                if name.startswith("diag."):
+                    diags.setdefault(name[5:], np.full((E, T), np.nan))[b] = \
+                        tr.column(name).to_numpy()
+        cells.append(CellData(key=entry["key"], axes=entry["axes"], document=record["document"],
+                              seeds=np.asarray(seeds, dtype=np.int64), returns=returns,
+                              final_phi=np.empty((E, 0)), diverged=diverged,
+                              dt=float(info["dt"]), steps=S, counts=counts, diagnostics=diags))
+    return cells
+
+
+def _counts(cell: CellData, event: str) -> np.ndarray:
+    if event not in cell.counts:
+        raise ResultsError(f"cell {cell.key} has no '{event}' events",
+                           "navigation metrics need a plant with goal and collision events")
+    return cell.counts[event]
+
+
+def final_goal_rate(cell: CellData) -> np.ndarray:
+    """Goals per 1000 steps over the last 10 % of training, per experiment."""
+    return nav_metrics.final_rate(_counts(cell, "goal"), cell.steps, NAV_SHARE)
+
+
+def final_collision_rate(cell: CellData) -> np.ndarray:
+    """Collisions per 1000 steps over the last 10 % of training, per experiment."""
+    return nav_metrics.final_rate(_counts(cell, "collision"), cell.steps, NAV_SHARE)
+
+
+def final_steps_per_goal(cell: CellData) -> np.ndarray:
+    """Steps per goal over the last 10 % of training, per experiment (NaN without a goal)."""
+    return nav_metrics.steps_per_goal(_counts(cell, "goal"), cell.steps, NAV_SHARE)
+
+
+def _time_to_80(block_steps: int) -> Callable[[np.ndarray], float]:
+    """Mean goal counts per block (T,) → steps to 80 % of the final goal rate (censored at the
+    training length when the curve does not rise, see nav_metrics.time_to_fraction)."""
+    def fn(mean_counts: np.ndarray) -> float:
+        curve = nav_metrics.rate_curve(mean_counts, block_steps, NAV_WINDOW_STEPS)
+        return nav_metrics.time_to_fraction(curve, block_steps, NAV_FRACTION, NAV_SHARE).steps
+    return fn
+
+
+PER_EXPERIMENT.update({
+    "final_goal_rate": final_goal_rate,
+    "final_collision_rate": final_collision_rate,
+    "steps_per_goal": final_steps_per_goal,
+})
+NAV_CURVE = {"time_to_80pct_goal_rate": _time_to_80}
+NAV_METRICS = ("final_goal_rate", "final_collision_rate", "steps_per_goal",
+               *NAV_CURVE, "avg_reward")
+METRICS = (*PER_EXPERIMENT, *CURVE, *NAV_CURVE, "avg_reward")
 
 
 # ---------------------------------------------------------------- claims file
@@ -207,6 +324,9 @@ def load_claims(paper: str, path: Path | None = None) -> ClaimsFile:
         if raw["kind"] == "within" and ("paper" not in raw or "tolerance" not in raw):
             raise ClaimsError(f"{where}: a 'within' claim needs paper and tolerance",
                               "add both")
+        if raw["kind"] in ("faster", "settled", "matches") and "tolerance" not in raw:
+            raise ClaimsError(f"{where}: a '{raw['kind']}' claim needs a tolerance",
+                              "add tolerance = ... (ours, fixed before running)")
         claims.append(Claim(id=raw["id"], kind=raw["kind"], metric=raw["metric"],
                             cells=tuple(cells), paper=raw.get("paper"), unit=raw.get("unit", ""),
                             tolerance=raw.get("tolerance"), reason=raw["reason"],
@@ -401,8 +521,113 @@ def _evaluate_more_variable(claim: Claim, cells: list[CellData],
                    values={**values, "settling": settle})
 
 
+def _evaluate_greater(claim: Claim, cells: list[CellData], rng: np.random.Generator) -> Verdict:
+    a, b = (_select(cells, w, claim) for w in claim.cells[:2])
+    va, vb = _paired_valid(a, b)
+    xa, xb = PER_EXPERIMENT[claim.metric](a)[va], PER_EXPERIMENT[claim.metric](b)[vb]
+    iv = stats.paired_difference_ci(xa, xb, rng, n_resamples=N_RESAMPLES)
+    holds = math.isfinite(iv.low) and iv.low > 0
+    na, nb = _name(claim.cells[0]), _name(claim.cells[1])
+    return Verdict(claim, holds, ours=f"{na} {_fmt(float(xa.mean()))} vs {nb} "
+                                      f"{_fmt(float(xb.mean()))} {claim.unit}; diff "
+                                      f"{_fmt(iv.estimate)}",
+                   ci=_ci(iv.low, iv.high), paper=f"(no number) {na} > {nb}",
+                   tolerance="ours: paired CI of the difference > 0",
+                   detail=f"n = {int(va.sum())} paired experiments",
+                   values={"a": float(xa.mean()), "b": float(xb.mean()), "estimate": iv.estimate,
+                           "low": iv.low, "high": iv.high})
+
+
+def _evaluate_faster(claim: Claim, cells: list[CellData], rng: np.random.Generator) -> Verdict:
+    a, b = (_select(cells, w, claim) for w in claim.cells[:2])
+    va, vb = _paired_valid(a, b)
+    tol = float(claim.tolerance)
+    ca, cb = _counts(a, "goal")[va], _counts(b, "goal")[vb]
+    fa, fb = NAV_CURVE[claim.metric](a.steps), NAV_CURVE[claim.metric](b.steps)
+    T = ca.shape[1]
+    iv = stats.curve_statistic_ci(np.concatenate([ca, cb], axis=1),
+                                  lambda c: fa(c[:T]) - tol * fb(c[T:]), rng,
+                                  n_resamples=N_RESAMPLES)
+    ta, tb = fa(ca.mean(axis=0)), fb(cb.mean(axis=0))
+    holds = math.isfinite(iv.high) and iv.high < 0
+    na, nb = _name(claim.cells[0]), _name(claim.cells[1])
+
+    def info(c: np.ndarray, steps: int) -> str:
+        curve = nav_metrics.rate_curve(c.mean(axis=0), steps, NAV_WINDOW_STEPS)
+        r = nav_metrics.time_to_fraction(curve, steps, NAV_FRACTION, NAV_SHARE)
+        return (f"final {r.final:.3g}/1000 steps, first window {r.initial:.3g}"
+                + (", did not rise: censored at the training length" if r.censored else ""))
+
+    return Verdict(claim, holds, ours=f"{na} {_fmt(ta, claim.unit)} vs {nb} "
+                                      f"{_fmt(tb, claim.unit)} (ratio {_fmt(ta / tb)})",
+                   ci=f"t_a − {tol:g} t_b {_ci(iv.low, iv.high)}",
+                   paper=f"(no number) {na} ≤ {tol:g} × {nb}",
+                   tolerance=f"ours: CI of t_a − {tol:g} t_b < 0",
+                   detail=f"{na}: {info(ca, a.steps)}; {nb}: {info(cb, b.steps)}; "
+                          f"defined in {100 * iv.defined_share:.0f}% of resamples",
+                   values={"a": ta, "b": tb, "ratio": ta / tb, "low": iv.low, "high": iv.high})
+
+
+def _rbar(cell: CellData, claim: Claim) -> np.ndarray:
+    if claim.metric not in cell.diagnostics:
+        raise ResultsError(f"claim {claim.id}: cell {cell.key} has no diagnostic "
+                           f"'{claim.metric}'", "use a learner that reports it (differential_ac)")
+    return cell.diagnostics[claim.metric]
+
+
+def _evaluate_settled(claim: Claim, cells: list[CellData], rng: np.random.Generator) -> Verdict:
+    cell = _select(cells, claim.cells[0], claim)
+    valid = ~cell.diverged
+    rbar = _rbar(cell, claim)
+    tol = float(claim.tolerance)
+    iv = stats.curve_statistic_ci(rbar, lambda c: nav_metrics.relative_trend(c, NAV_SHARE),
+                                  rng, n_resamples=N_RESAMPLES, valid=valid)
+    curve = rbar[valid].mean(axis=0)
+    k = nav_metrics.final_blocks(curve.size, NAV_SHARE)
+    single = nav_metrics.relative_change(curve, NAV_SHARE)
+    holds = math.isfinite(iv.estimate) and iv.estimate < tol
+    return Verdict(claim, holds, ours=f"{100 * iv.estimate:.3g} % (R̄ ≈ "
+                                      f"{curve[-k:].mean():.4g})",
+                   ci=_ci(100 * iv.low, 100 * iv.high, "%"),
+                   paper="(no number) R̄ converges",
+                   tolerance=f"ours: change over the last {100 * NAV_SHARE:.0f} % < "
+                             f"{100 * tol:.0f} %",
+                   detail=f"n = {int(valid.sum())} experiments; last block vs the block before "
+                          f"the window: {curve[-k - 1]:.4g} → {curve[-1]:.4g} "
+                          f"({100 * single:.3g} %)",
+                   values={"estimate": iv.estimate, "low": iv.low, "high": iv.high,
+                           "single_block_change": single})
+
+
+def _evaluate_matches(claim: Claim, cells: list[CellData], rng: np.random.Generator) -> Verdict:
+    cell = _select(cells, claim.cells[0], claim)
+    valid = ~cell.diverged
+    rbar = _rbar(cell, claim)
+    rate = cell.returns / cell.steps  # empirical reward per step of each block
+    tol = float(claim.tolerance)
+    T = rbar.shape[1]
+    iv = stats.curve_statistic_ci(
+        np.concatenate([rbar, rate], axis=1),
+        lambda c: nav_metrics.relative_mismatch(c[:T], c[T:], NAV_SHARE), rng,
+        n_resamples=N_RESAMPLES, valid=valid)
+    k = nav_metrics.final_blocks(T, NAV_SHARE)
+    r_est, r_emp = rbar[valid][:, -k:].mean(), rate[valid][:, -k:].mean()
+    holds = math.isfinite(iv.estimate) and iv.estimate <= tol
+    return Verdict(claim, holds, ours=f"{100 * iv.estimate:.3g} % (R̄ {r_est:.4g} vs "
+                                      f"{r_emp:.4g} per step)",
+                   ci=_ci(100 * iv.low, 100 * iv.high, "%"),
+                   paper="(no number) R̄ = reward rate",
+                   tolerance=f"ours: within {100 * tol:.0f} % over the last "
+                             f"{100 * NAV_SHARE:.0f} %",
+                   detail=f"n = {int(valid.sum())} experiments",
+                   values={"estimate": iv.estimate, "low": iv.low, "high": iv.high,
+                           "rbar": float(r_est), "rate": float(r_emp)})
+
+
 EVALUATORS = {"within": _evaluate_within, "order": _evaluate_order, "less": _evaluate_less,
-              "no_later": _evaluate_no_later, "more_variable": _evaluate_more_variable}
+              "no_later": _evaluate_no_later, "more_variable": _evaluate_more_variable,
+              "greater": _evaluate_greater, "faster": _evaluate_faster,
+              "settled": _evaluate_settled, "matches": _evaluate_matches}
 
 
 def evaluate(claims: ClaimsFile, cells: list[CellData]) -> list[Verdict]:
@@ -414,7 +639,10 @@ def evaluate(claims: ClaimsFile, cells: list[CellData]) -> list[Verdict]:
 
 def check(paper: str, results: Path) -> tuple[ClaimsFile, list[Verdict]]:
     claims = load_claims(paper)
-    return claims, evaluate(claims, load_cells(results, claims.grid))
+    # Navigation claims read per-block event counts, not every state (load_nav_cells).
+    nav = any(c.metric in NAV_METRICS for c in claims.claims)
+    loader = load_nav_cells if nav else load_cells
+    return claims, evaluate(claims, loader(results, claims.grid))
 
 
 def table(verdicts: list[Verdict]) -> str:

@@ -47,6 +47,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--steps", type=_positive, default=None, help="override steps per trial")
     r.add_argument("--force", action="store_true", help="recompute complete seeds too")
     r.add_argument("--progress", choices=("auto", "bar", "lines", "none"), default="auto")
+    r.add_argument("--log", choices=("all", "final", "none"), default="all",
+                   help="viewer logs (.rrd, .mcap) per job: every trial (all, the default), the "
+                        "final trial and the learning curve (final), or none")
+    r.add_argument("--no-rerun", action="store_true", help="write no Rerun recordings (.rrd)")
+    r.add_argument("--no-mcap", action="store_true", help="write no MCAP files (.mcap)")
 
     sub.add_parser("list", help="the plugins, by kind, with their config fields and defaults")
 
@@ -55,6 +60,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--experiments", type=_positive, default=None)
     s.add_argument("--trials", type=_positive, default=None)
     s.add_argument("--steps", type=_positive, default=None)
+    v = sub.add_parser("view", help="open a run's Rerun recordings in the Rerun viewer (or print "
+                                    "the command when there is no display)")
+    v.add_argument("path", metavar="RESULTS_DIR_OR_CELL",
+                   help="a results folder, a grid folder OUT/<grid> or a cell folder")
+    v.add_argument("--experiment", type=int, default=None, metavar="N",
+                   help="show experiment (seed) N: its recordings, with a blueprint selecting it")
     c = sub.add_parser("claims", help="check a paper's claims against stored results")
     c.add_argument("paper", help="a paper folder under bench/papers (e.g. engel2014)")
     c.add_argument("--results", default="results", help="results folder (default: results)")
@@ -84,7 +95,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     from bench.executor import run_grid
     grid = _load_grid(args)
     summary = run_grid(grid, Path(args.out), workers=args.workers, force=args.force,
-                       progress=args.progress)
+                       progress=args.progress, log=args.log, rerun=not args.no_rerun,
+                       mcap=not args.no_mcap)
     n_new = sum(len(v) for v in summary.computed.values())
     n_old = sum(summary.skipped.values())
     if n_new == 0 and not summary.failed:
@@ -157,6 +169,11 @@ def cmd_claims(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_view(args: argparse.Namespace) -> int:
+    from bench.logs.view import view
+    return view(Path(args.path), args.experiment)
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     from reports.report import build
     res = build(Path(args.results), args.paper, Path(args.output))
@@ -202,7 +219,7 @@ def cmd_nightly(args: argparse.Namespace) -> int:
 
 
 COMMANDS = {"run": cmd_run, "list": cmd_list, "show": cmd_show, "claims": cmd_claims,
-            "report": cmd_report, "nightly": cmd_nightly}
+            "report": cmd_report, "nightly": cmd_nightly, "view": cmd_view}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -58,7 +58,7 @@ def _coerce(value: Any, annotation: Any, where: str) -> Any:
         if len(args) != len(value):
             raise ConfigError(f"{where} must have {len(args)} entries, got {len(value)}",
                               f"write a list of {len(args)}")
-        return tuple(_coerce(v, a, f"{where}[{i}]") for i, (v, a) in enumerate(zip(args, value)))
+        return tuple(_coerce(v, a, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
     if origin in (typing.Union, types.UnionType):
         args = get_args(annotation)
         if value is None and type(None) in args:

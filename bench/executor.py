@@ -19,13 +19,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from bench import atomic, meta, store
+from bench import atomic, logs, meta, store
 from bench.grid import Grid, ResolvedCell, resolve_all
 from bench.progress import Progress
 
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
                "NUMBA_NUM_THREADS", "VECLIB_MAXIMUM_THREADS")
-JOB_OVERHEAD = 2.0  # in seed-units: the per-step interpreter cost a job pays whatever its size
+# In seed-units: the per-step interpreter cost a job pays whatever its size (measured: a few
+# seeds' worth for MLAC, 10-20 for cheap plants such as the unicycle).
+JOB_OVERHEAD = 8.0
 
 
 @dataclass(frozen=True)
@@ -141,9 +143,14 @@ def prepare(grid: Grid, out: Path, force: bool) -> tuple[list[ResolvedCell], dic
 
 def run_grid(grid: Grid, out: Path, workers: int | None = None, force: bool = False,
              progress: str = "auto",
-             submit: Callable[..., Any] | None = None) -> RunSummary:
-    """Run every missing (cell, seed) of ``grid`` into ``out``."""
+             submit: Callable[..., Any] | None = None,
+             log: str = "all", rerun: bool = True, mcap: bool = True) -> RunSummary:
+    """Run every missing (cell, seed) of ``grid`` into ``out``.
+
+    ``log`` ('all', 'final', 'none'), ``rerun`` and ``mcap`` choose the viewer logs that are
+    written beside the Parquet files of each job (see :mod:`bench.logs`)."""
     out = Path(out)
+    log_options = logs.Options(log, rerun, mcap)
     workers = workers or os.cpu_count() or 1
     cells, missing, skipped = prepare(grid, out, force)
     summary = RunSummary(grid=grid.name, out=out, cells=cells, skipped=skipped)
@@ -151,6 +158,8 @@ def run_grid(grid: Grid, out: Path, workers: int | None = None, force: bool = Fa
     for cell in cells:
         store.prepare_cell(out, cell)
     store.write_index(out, grid.name, grid.source, cells)
+    job_logs = logs.GridLogs(out, cells, missing, log_options)
+    job_logs.prepare()  # stray temporary and stale log files; logs of uncovered stored seeds
 
     jobs = plan(missing, workers)
     per_cell_left = {i: len(m) for i, m in missing.items()}
@@ -173,6 +182,7 @@ def run_grid(grid: Grid, out: Path, workers: int | None = None, force: bool = Fa
             store.write_errors(folder, summary.errors[cell.key])
         else:
             written = store.write_seeds(folder, outcome.trajectories)
+            job_logs.write(outcome.job.cell, outcome.trajectories)
             summary.computed.setdefault(cell.key, []).extend(written)
         per_cell_left[outcome.job.cell] -= len(outcome.job.seeds)
         store.write_meta(folder, {**provenance, "grid": grid.name, "key": cell.key,

@@ -21,6 +21,9 @@
 
     [grid]                  # axes: every leaf is a list of values, one cell per combination
     reward.name = ["quadratic", "absolute", "sqrt"]
+    # a list of tables is a variant axis: each table's overrides apply together
+    variant = [{}, { "reward.state" = "current" }, { "learner.sigma" = 0.5 }]
+    learner = [{ name = "differential_ac" }, { name = "discounted_ac", gamma = 0.9 }]
 
 Cells are the Cartesian product of the axes in file order. Validation happens here and in
 :func:`resolve`, before anything is written.
@@ -102,6 +105,34 @@ def _flatten_axes(table: dict, prefix: str = "") -> list[tuple[str, list]]:
     return axes
 
 
+def _variant(axis: str, table: dict, where: str) -> dict:
+    """A variant: a table of overrides applied together: ``"section.param" = value``, or, for an
+    axis named after a section, that section's ``param = value`` (kept as written)."""
+    flat: dict[str, Any] = {}
+    for key, value in _flatten_axes(table):
+        parts = (f"{axis}.{key}" if axis in SECTIONS else key).split(".")
+        if len(parts) != 2 or parts[0] not in SECTIONS:
+            raise GridError(f"{where}: override '{key}' in grid axis '{axis}' must be "
+                            f"section.param", 'e.g. {"learner.sigma" = 0.5}')
+        flat[key] = value
+    return flat
+
+
+def _overrides(axis: str, value: Any) -> list[tuple[str, str, Any]]:
+    if isinstance(value, dict):
+        if axis in SECTIONS:
+            return [(axis, key, v) for key, v in value.items()]
+        return [(*path.split(".", 1), v) for path, v in value.items()]
+    sec, param = axis.split(".", 1)
+    return [(sec, param, value)]
+
+
+def _show(value: Any) -> str:
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k}={v}" for k, v in value.items()) + "}" if value else "{}"
+    return str(value)
+
+
 @dataclass(frozen=True)
 class Cell:
     """One combination of axis values, with the plugin sections it produces."""
@@ -112,7 +143,7 @@ class Cell:
 
     @property
     def label(self) -> str:
-        return ", ".join(f"{k}={v}" for k, v in self.axes) or "(single cell)"
+        return ", ".join(f"{k}={_show(v)}" for k, v in self.axes) or "(single cell)"
 
 
 @dataclass(frozen=True)
@@ -195,16 +226,21 @@ class Grid:
                             '[grid] then e.g. reward.name = ["quadratic", "absolute"]')
         axes = []
         for axis, values in _flatten_axes(grid_table):
-            sec = axis.split(".", 1)[0]
-            if sec not in SECTIONS or "." not in axis:
-                raise GridError(f"{where}: grid axis '{axis}' must name a plugin parameter "
-                                f"as section.param", "e.g. reward.name or learner.sigma")
+            if isinstance(values, list) and values and all(isinstance(v, dict) for v in values):
+                values = [_variant(axis, v, where) for v in values]
+            else:
+                sec = axis.split(".", 1)[0]
+                if sec not in SECTIONS or "." not in axis:
+                    raise GridError(f"{where}: grid axis '{axis}' must name a plugin parameter "
+                                    f"as section.param, or list tables of overrides",
+                                    'e.g. reward.name = [...] or variant = [{"learner.sigma" '
+                                    '= 0.5}, ...]')
+                if len(axis.split(".")) != 2:
+                    raise GridError(f"{where}: grid axis '{axis}' is nested too deep",
+                                    "write section.param")
             if not isinstance(values, list) or not values:
                 raise GridError(f"{where}: grid axis '{axis}' must be a non-empty list of values",
                                 f"write {axis} = [value1, value2]")
-            if len(axis.split(".")) != 2:
-                raise GridError(f"{where}: grid axis '{axis}' is nested too deep",
-                                "write section.param")
             keys = [repr(v) for v in values]
             if len(set(keys)) != len(keys):
                 raise GridError(f"{where}: grid axis '{axis}' repeats a value",
@@ -233,8 +269,8 @@ class Grid:
         for i, combo in enumerate(itertools.product(*[v for _, v in self.axes])):
             sections = {s: dict(t) for s, t in self.sections.items()}
             for axis, value in zip(names, combo):
-                sec, param = axis.split(".", 1)
-                sections[sec][param] = value
+                for sec, param, v in _overrides(axis, value):
+                    sections[sec][param] = v
             out.append(Cell(index=i, axes=tuple(zip(names, combo)), sections=sections))
         return out
 
@@ -281,7 +317,7 @@ class ResolvedCell:
 
     @property
     def label(self) -> str:
-        return ", ".join(f"{k}={v}" for k, v in self.axes) or "(single cell)"
+        return ", ".join(f"{k}={_show(v)}" for k, v in self.axes) or "(single cell)"
 
 
 def build_plugins(document: dict[str, Any]) -> tuple[dict[str, type], dict[str, Any]]:

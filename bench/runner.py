@@ -137,8 +137,9 @@ def run(cell: ResolvedCell, seeds: Sequence[int],
                 x_next = np.where(active[:, None], x_next, safe)
                 obs_next = observe(x_next) if observe else x_next
             for name, value in parts.items():
-                components.setdefault(name, np.full((B, T, S), np.nan))[active, t, k] = \
-                    value[active]
+                if name not in components:
+                    components[name] = np.full((B, T, S), np.nan)
+                components[name][active, t, k] = value[active]
             for name, value in ev.items():
                 events[name][active, t, k] = value[active]
             for name, v in diag.items():
@@ -146,7 +147,9 @@ def run(cell: ResolvedCell, seeds: Sequence[int],
                 acc += np.where(active, v, 0.0)
             x, obs = x_next, obs_next
         for name, acc in diag_trial.items():
-            diag_sums.setdefault(name, np.full((B, T), np.nan))[active, t] = acc[active] / S
+            if name not in diag_sums:
+                diag_sums[name] = np.full((B, T), np.nan)
+            diag_sums[name][active, t] = acc[active] / S
         if progress is not None:
             progress(B * S)
 

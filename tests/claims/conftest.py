@@ -26,7 +26,8 @@ def paper_verdicts(tmp_path_factory):
     def get(paper: str) -> dict[str, claims.Verdict]:
         if paper not in _verdicts:
             claims_file = claims.load_claims(paper)
-            summary = run_grid(Grid.load(claims_file.grid), root, progress="lines")
+            # Viewer logs are tested on their own (tests/logs); the claims need the Parquet only.
+            summary = run_grid(Grid.load(claims_file.grid), root, progress="lines", log="none")
             assert not summary.failed, f"grid {claims_file.grid} had failing jobs: {summary.errors}"
             _, verdicts = claims.check(paper, root)
             _verdicts[paper] = {v.claim.id: v for v in verdicts}

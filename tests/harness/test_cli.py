@@ -88,7 +88,10 @@ def test_deleted_seed_is_recomputed_alone(smoke_run):
     assert "computed 1 experiments, reused 23" in res.stdout
     after = snapshot(out)
     changed = {k for k in after if before.get(k) != after[k]}
-    assert changed == {str(steps.relative_to(out)), str(trials.relative_to(out))}
+    # The viewer logs of the chunk holding that seed are rewritten too (tests/logs).
+    data = {k for k in changed if "/logs/" not in k}
+    assert data == {str(steps.relative_to(out)), str(trials.relative_to(out))}
+    assert all(f"/{key}/logs/" in k for k in changed - data)
     assert steps.read_bytes() == old
 
 

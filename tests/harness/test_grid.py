@@ -174,3 +174,38 @@ def test_arbitrary_text_never_crashes_the_parser(text):
         resolve_all(parse(text))
     except RewardlabError:
         pass
+
+
+def test_variant_axes_apply_their_overrides_together():
+    g = parse(BASE + '[grid]\nreward.name = ["quadratic", "absolute"]\n'
+              'variant = [{}, { "reward.state" = "current", "plant.M" = 0.06 }]\n'
+              'learner = [{ name = "fixed" }, { name = "random" }]\n')
+    cells = resolve_all(g)
+    assert len(cells) == 8
+    c = cells[3]  # quadratic, second variant, random learner
+    assert c.document["reward"]["config"]["state"] == "current"
+    assert c.document["plant"]["config"]["M"] == 0.06
+    assert c.document["learner"]["name"] == "random"
+    assert "variant={reward.state=current, plant.M=0.06}" in c.label
+    assert resolve_all(parse(BASE))[0].key == cells[0].key  # {} is the base cell
+
+
+def test_bad_variant_override():
+    with pytest.raises(GridError, match="must be section.param"):
+        resolve_all(parse(BASE + '[grid]\nvariant = [{ "sigma" = 1.0 }]\n'))
+
+
+def test_fixed_length_tuple_fields_coerce_by_position():
+    from dataclasses import dataclass
+
+    from bench import config as cfg
+
+    @dataclass(frozen=True)
+    class C:
+        pair: tuple[int, float] = (1, 2.0)
+
+    assert cfg.build(C, {"pair": [3, 4]}, "t").pair == (3, 4.0)
+    with pytest.raises(ConfigError, match="must have 2 entries"):
+        cfg.build(C, {"pair": [3]}, "t")
+    with pytest.raises(ConfigError, match=r"pair\[0\] must be an integer"):
+        cfg.build(C, {"pair": [3.5, 1]}, "t")

@@ -16,7 +16,8 @@ ENGEL = (Path(__file__).parents[2] / "bench" / "papers" / "engel2014" / "grid.to
 
 def small_engel(tmp_path: Path, learner: str = "random", extra: str = "") -> Path:
     """The engel2014 grid with few seeds and trials (the report needs the grid's name)."""
-    text = re.sub(r'name = "fixed".*', f'name = "{learner}"{extra}', ENGEL)
+    text = re.sub(r'name = "mlac".*', f'name = "{learner}"{extra}', ENGEL)
+    assert f'name = "{learner}"' in text
     text = text.replace("experiments = 50", "experiments = 6").replace("trials = 200",
                                                                         "trials = 30")
     path = tmp_path / f"engel-{learner}{len(extra)}.toml"

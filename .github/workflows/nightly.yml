@@ -1,0 +1,31 @@
+# Nightly grids: run through the cache, build the reports, compare with the previous night.
+# The nightly folder is kept between runs as a cache artifact so unchanged cells are reused and
+# yesterday's summary is there to compare with; the job fails (exit 1) on a regression.
+name: nightly
+on:
+  schedule:
+    - cron: "17 2 * * *"   # every night at 02:17 UTC
+  workflow_dispatch: {}
+jobs:
+  nightly:
+    runs-on: ubuntu-latest
+    timeout-minutes: 90
+    steps:
+      - uses: actions/checkout@v4
+      - uses: actions/setup-python@v5
+        with:
+          python-version: "3.11"
+      - uses: actions/cache@v4
+        with:
+          path: nightly
+          key: nightly-${{ github.run_id }}
+          restore-keys: nightly-
+      - name: install
+        run: pip install -c constraints.txt '.[dask]'
+      - name: nightly grids
+        run: rewardlab nightly engel2014 --out nightly --progress lines
+      - uses: actions/upload-artifact@v4
+        if: always()
+        with:
+          name: nightly-report
+          path: nightly/2*/

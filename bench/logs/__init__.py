@@ -1,0 +1,287 @@
+"""Logs of every trajectory for viewers: a Rerun recording and an MCAP file per job.
+
+::
+
+    OUT/<grid>/<key>/logs/seeds-000000-000024.rrd    Rerun (rerun-sdk), see bench.logs.rerun_log
+    OUT/<grid>/<key>/logs/seeds-000000-000024.mcap   MCAP, JSON messages, see bench.logs.mcap_log
+
+Both are written by the parent process from the job's arrays right after its Parquet files
+(``bench.executor.run_grid``), to a temporary name renamed when complete (``bench.atomic``):
+a kill leaves either no file or a complete one, plus at most a stray ``.*.tmp`` file that the
+next run deletes before it rewrites what that file should have held (see below).
+
+Modes (``rewardlab run --log``): ``all`` every step of every trial; ``final`` the final
+(greedy) trial's steps and the learning curve of every trial; ``none`` no logs.
+``--no-rerun`` / ``--no-mcap`` drop one format.
+
+Naming and coverage. A file ``seeds-A-B.<ext>`` holds exactly the seeds A … B (a contiguous
+range) of its cell; for each format, every stored seed is in at most one file. A job writes one
+file per maximal run of consecutive seeds in its chunk, so a fresh run has one file per job and
+the same chunks give the same names. At the start of every run (:meth:`GridLogs.prepare`), for
+each cell and format:
+
+1. temporary files are deleted;
+2. a file is stale, and deleted, when its range holds a seed that this run recomputes (missing,
+   or every seed with ``--force``), a seed that is not stored, or a seed of another file (or
+   its name does not parse). This holds whatever the options: a file never shows data that
+   the Parquet files no longer hold;
+3. with the format enabled: a stale file that held recomputed seeds is rewritten under its old
+   name once all of its recomputed seeds are stored again (its other seeds are read back from
+   Parquet), so a resume of a deleted seed keeps ``seeds-000000-000024``; the recomputed seeds
+   outside such files go into the jobs' own files; stored seeds that no file covers otherwise
+   (a killed write, a failed job, an earlier ``--log none``) are written from Parquet right
+   away, one file per run of consecutive seeds.
+
+A format that is disabled in a run (``--log none``, ``--no-rerun``, ``--no-mcap``) writes
+nothing and repairs nothing; a later run with it enabled completes the coverage. A failure
+while writing a log is reported on stderr and leaves the results intact; the next run writes
+the missing file. Testing hook: ``REWARDLAB_TEST_PAUSE_LOG=<rrd|mcap>:<marker>`` makes the
+writer of that format create ``<marker>`` half-way through a file and sleep (to be killed).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import sys
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from bench.grid import ResolvedCell
+    from bench.runner import Trajectories
+
+MODES = ("all", "final", "none")
+FORMATS = ("rrd", "mcap")
+NAME_RE = re.compile(r"^seeds-(\d{6,})-(\d{6,})\.(rrd|mcap)$")
+PAUSE_ENV = "REWARDLAB_TEST_PAUSE_LOG"
+
+
+@dataclass(frozen=True)
+class Options:
+    mode: str = "all"
+    rerun: bool = True
+    mcap: bool = True
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            from bench.errors import RewardlabError
+            raise RewardlabError(f"unknown log mode '{self.mode}'",
+                                 f"use one of {', '.join(MODES)}")
+
+    @property
+    def formats(self) -> tuple[str, ...]:
+        if self.mode == "none":
+            return ()
+        return tuple(f for f, on in (("rrd", self.rerun), ("mcap", self.mcap)) if on)
+
+
+@dataclass(frozen=True)
+class JobContext:
+    """What a log file says about its job besides the arrays."""
+
+    grid: str
+    key: str
+    label: str
+    cell_json: str       # canonical JSON of the resolved cell record
+    first: int
+    last: int
+    mode: str
+    versions: dict[str, str]
+
+
+def log_dir(folder: Path) -> Path:
+    return Path(folder) / "logs"
+
+
+def file_name(first: int, last: int, fmt: str) -> str:
+    return f"seeds-{first:06d}-{last:06d}.{fmt}"
+
+
+def runs(seeds: Iterable[int]) -> list[list[int]]:
+    """Maximal runs of consecutive integers, in order."""
+    out: list[list[int]] = []
+    for s in sorted(set(int(s) for s in seeds)):
+        if out and s == out[-1][-1] + 1:
+            out[-1].append(s)
+        else:
+            out.append([s])
+    return out
+
+
+def log_files(folder: Path, fmt: str) -> dict[Path, range | None]:
+    """The ``seeds-*`` files of one format in a cell's logs folder, with their seed range
+    (None: a name that does not parse). Other files in the folder are left alone."""
+    found: dict[Path, range | None] = {}
+    d = log_dir(folder)
+    if not d.is_dir():
+        return found
+    for p in sorted(d.iterdir()):
+        if not p.name.startswith("seeds-") or not p.name.endswith(f".{fmt}"):
+            continue
+        m = NAME_RE.match(p.name)
+        first, last = (int(m.group(1)), int(m.group(2))) if m else (0, -1)
+        found[p] = range(first, last + 1) if m and first <= last else None
+    return found
+
+
+def pause_point(fmt: str) -> None:
+    """The testing hook (see the module docstring)."""
+    spec = os.environ.get(PAUSE_ENV)
+    if not spec:
+        return
+    want, _, marker = spec.partition(":")
+    if want == fmt and marker:
+        Path(marker).write_text(str(os.getpid()))
+        time.sleep(3600)
+
+
+def _writer(fmt: str) -> Any:
+    if fmt == "rrd":
+        from bench.logs import rerun_log
+        return rerun_log.write
+    from bench.logs import mcap_log
+    return mcap_log.write
+
+
+def write_files(folder: Path, cell: ResolvedCell, traj: Trajectories, fmt: str, mode: str,
+                versions: dict[str, str]) -> list[Path]:
+    """Write ``traj``'s seeds as one file per run of consecutive seeds; returns the paths."""
+    from bench import atomic, store
+    from bench.config import canonical_json
+    write = _writer(fmt)
+    position = {int(s): i for i, s in enumerate(traj.seeds)}
+    paths = []
+    for run in runs(traj.seeds):
+        part = traj if len(run) == len(traj.seeds) and [int(s) for s in traj.seeds] == run \
+            else traj.select([position[s] for s in run])
+        ctx = JobContext(grid=cell.grid, key=cell.key, label=cell.label,
+                         cell_json=canonical_json(store.cell_record(cell)), first=run[0],
+                         last=run[-1], mode=mode, versions=versions)
+        path = log_dir(folder) / file_name(run[0], run[-1], fmt)
+        atomic.write_with(path, lambda tmp, part=part, ctx=ctx: write(tmp, part, ctx))
+        paths.append(path)
+    return paths
+
+
+def _warn(what: str, err: BaseException) -> None:
+    print(f"rewardlab: warning: could not write {what} ({type(err).__name__}: {err}); "
+          f"the results are stored, rerun to write the log", file=sys.stderr)
+
+
+@dataclass
+class _Pending:
+    """A stale file's seeds, rewritten under its old name once ``waiting`` are stored."""
+
+    seeds: set[int]
+    waiting: set[int]
+
+
+class GridLogs:
+    """The logs of one run of a grid: :meth:`prepare` at the start, :meth:`write` per job."""
+
+    def __init__(self, out: Path, cells: Sequence[ResolvedCell],
+                 missing: dict[int, list[int]], options: Options) -> None:
+        from bench import meta
+        self.out = Path(out)
+        self.cells = list(cells)
+        self.missing = {i: set(int(s) for s in m) for i, m in missing.items()}
+        self.options = options
+        self.versions = meta.versions() if options.formats else {}
+        self.pending: dict[tuple[int, str], list[_Pending]] = {}
+
+    def _folder(self, i: int) -> Path:
+        from bench import store
+        return store.cell_dir(self.out, self.cells[i])
+
+    def prepare(self) -> None:
+        """Delete temporary and stale files; write the files of uncovered stored seeds."""
+        from bench import store
+        for i in range(len(self.cells)):
+            folder = self._folder(i)
+            d = log_dir(folder)
+            if not d.is_dir() and not self.options.formats:
+                continue
+            for tmp in d.glob(".*.tmp") if d.is_dir() else ():
+                tmp.unlink(missing_ok=True)
+            stored = store.completed_seeds(folder, check=False)
+            redo = self.missing.get(i, set())
+            for fmt in FORMATS:
+                self._prepare_format(i, folder, fmt, stored, redo)
+
+    def _prepare_format(self, i: int, folder: Path, fmt: str, stored: set[int],
+                        redo: set[int]) -> None:
+        files = log_files(folder, fmt)
+        seen: dict[int, int] = {}
+        for rng in files.values():
+            for s in rng or ():
+                seen[s] = seen.get(s, 0) + 1
+        enabled = fmt in self.options.formats
+        covered: set[int] = set()
+        pending: list[_Pending] = []
+        for path, rng in files.items():
+            seeds = set(rng or ())
+            stale = (rng is None or bool(seeds & redo) or not seeds <= stored
+                     or any(seen[s] > 1 for s in seeds))
+            if not stale:
+                covered |= seeds
+                continue
+            path.unlink(missing_ok=True)
+            if enabled and seeds & redo:
+                pending.append(_Pending(seeds={s for s in seeds if s in stored or s in redo},
+                                        waiting=seeds & redo))
+        if not enabled:
+            return
+        self.pending[(i, fmt)] = pending
+        held = set().union(*(p.seeds for p in pending)) if pending else set()
+        orphans = stored - redo - covered - held
+        if orphans:
+            self._from_parquet(i, folder, fmt, orphans)
+
+    def _write(self, i: int, folder: Path, traj: Trajectories, fmt: str) -> None:
+        try:
+            write_files(folder, self.cells[i], traj, fmt, self.options.mode, self.versions)
+        except Exception as err:  # noqa: BLE001 - a log must never lose the results
+            seeds = [int(s) for s in traj.seeds]
+            _warn(f"the {fmt} log of seeds {min(seeds)}-{max(seeds)} in {folder}", err)
+
+    def _from_parquet(self, i: int, folder: Path, fmt: str, seeds: Iterable[int]) -> None:
+        from bench import store
+        for run in runs(seeds):
+            try:
+                traj = store.load_trajectories(folder, run)
+            except Exception as err:  # noqa: BLE001 - a log must never lose the results
+                _warn(f"the {fmt} log of seeds {run[0]}-{run[-1]} in {folder}", err)
+                continue
+            self._write(i, folder, traj, fmt)
+
+    def write(self, i: int, traj: Trajectories) -> None:
+        """Write the logs of a finished job (its Parquet files are stored already)."""
+        folder = self._folder(i)
+        done = set(int(s) for s in traj.seeds)
+
+        def rows(keep: set[int]) -> Trajectories:
+            return traj if keep >= done else traj.select(
+                [j for j, s in enumerate(traj.seeds) if int(s) in keep])
+
+        for fmt in self.options.formats:
+            pending = self.pending.setdefault((i, fmt), [])
+            complete = []
+            for p in pending:
+                if p.waiting & done:
+                    p.waiting -= done
+                    if not p.waiting:
+                        complete.append(p)
+            held = set().union(*(p.seeds for p in pending)) if pending else set()
+            own = done - held
+            if own:
+                self._write(i, folder, rows(own), fmt)
+            for p in complete:
+                pending.remove(p)
+                if p.seeds <= done:  # e.g. --force with the same chunks: all in memory
+                    self._write(i, folder, rows(p.seeds), fmt)
+                else:
+                    self._from_parquet(i, folder, fmt, p.seeds)

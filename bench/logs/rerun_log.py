@@ -1,0 +1,182 @@
+"""Rerun recordings (``.rrd``) of one job, written column by column.
+
+One explicit ``rr.RecordingStream`` per file (never the global one) and ``send_columns`` with
+whole arrays (never per-step ``rr.log``). Entities of experiment 7 (``/exp/007``)::
+
+    /exp/007/state/<name>              x_k, k = 0 … steps             (timelines trial, step, time)
+    /exp/007/action/<name>             the applied u_k, k < steps      (trial, step, time)
+    /exp/007/reward                    r_{k+1} = ρ(x_k, u_k, x_{k+1})  (trial, step, time)
+    /exp/007/reward_components/<name>  the reward's additive parts      (trial, step, time)
+    /exp/007/event/<name>              the plant's events, if any       (trial, step, time)
+    /exp/007/learning/return           per-trial return: the learning curve   (trial, time)
+    /exp/007/learning/discounted_return, /exp/007/learning/diag/<name>        (trial, time)
+
+Timelines: ``trial`` (sequence), ``step`` (sequence within the trial) and ``time`` (duration,
+the interaction time ``(trial · steps + step) · dt``; a trial's row is at the end of the trial).
+Rows carry the same (trial, step) indices as the Parquet step rows, so a reward at step k is
+the Parquet ``reward`` of row k. The recording properties ``cell`` and ``job`` hold the
+resolved cell (canonical JSON) and the job's seeds. The application id (one per job, so that
+each file keeps the blueprint of its own experiments) and the recording id are derived from
+the grid, the cell key and the seed range. No value depends on the wall clock, so two runs
+give recordings that ``rerun rrd compare`` reports equal; the bytes differ because the SDK
+names rows and chunks with time-based ids (TUIDs) and gives the blueprint store a random id.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import re
+import uuid
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from bench.logs import JobContext
+    from bench.runner import Trajectories
+
+# uuid5 namespace of the blueprint's view and container ids (fixed, so blueprints are stable)
+_NS = uuid.UUID("3f0c6a52-9a43-4f9e-8a39-2c3a3c0e7d11")
+
+
+def exp_path(seed: int) -> str:
+    return f"/exp/{int(seed):03d}"
+
+
+def application_id(grid: str, key: str, first: int, last: int) -> str:
+    """Letters, digits, ``_`` and ``-`` only; one per job, so each file keeps its blueprint."""
+    return re.sub(r"[^A-Za-z0-9_-]", "_", f"rewardlab-{grid}-{key}-seeds-{first:06d}-{last:06d}")
+
+
+def recording_id(key: str, first: int, last: int) -> str:
+    return f"{key}-seeds-{first:06d}-{last:06d}"
+
+
+def _stable_ids(app_id: str, node: Any, path: str = "root") -> None:
+    """Replace the random uuid4 ids of views and containers by ids derived from their place."""
+    node.id = uuid.uuid5(_NS, f"{app_id}/{path}")
+    for i, child in enumerate(getattr(node, "contents", None) or ()):
+        if hasattr(child, "id"):
+            _stable_ids(app_id, child, f"{path}/{i}")
+
+
+def blueprint(app_id: str, seeds: Sequence[int], selected: int) -> Any:
+    """The default layout: the selected experiment's state, action and reward over time, and
+    the learning curves (return per trial) of every experiment in the file."""
+    import rerun.blueprint as rrb
+    e = exp_path(selected)
+    first, last = int(min(seeds)), int(max(seeds))
+    left = rrb.Vertical(
+        rrb.TimeSeriesView(name=f"experiment {selected}: state", origin=f"{e}/state"),
+        rrb.TimeSeriesView(name=f"experiment {selected}: action", origin=f"{e}/action"),
+        rrb.TimeSeriesView(name=f"experiment {selected}: reward", origin=e,
+                           contents=[f"+ {e}/reward", f"+ {e}/reward_components/**"]),
+        name=f"experiment {selected}")
+    curves = rrb.TimeSeriesView(
+        name=f"learning curves: return per trial, experiments {first}-{last}", origin="/exp",
+        contents=[f"+ {exp_path(s)}/learning/return" for s in seeds])
+    root = rrb.Horizontal(left, curves, column_shares=[3, 2], name="rewardlab")
+    _stable_ids(app_id, root)
+    return rrb.Blueprint(root, rrb.TimePanel(timeline="time", state="expanded"),
+                         auto_layout=False, auto_views=False)
+
+
+@contextlib.contextmanager
+def _no_log_time() -> Iterator[None]:
+    """``save(default_blueprint=...)`` logs the blueprint on a stream of its own, which stamps
+    every row with the wall clock (``log_time``); ``RERUN_LOG_TIME=false`` while that stream
+    is made keeps wall-clock times out of the file. (The data itself is sent with
+    ``send_columns``, which adds no ``log_time``.)"""
+    old = os.environ.get("RERUN_LOG_TIME")
+    os.environ["RERUN_LOG_TIME"] = "false"
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop("RERUN_LOG_TIME", None)
+        else:
+            os.environ["RERUN_LOG_TIME"] = old
+
+
+def write(path: Path, traj: Trajectories, ctx: JobContext) -> None:
+    """Write the recording of ``traj`` (the job's seeds) to ``path``."""
+    import rerun as rr
+
+    from bench.logs import pause_point
+
+    info = traj.info
+    B, T, S1, n = traj.states.shape
+    S = S1 - 1
+    dt_ns = int(round(float(info["dt"]) * 1e9))
+    trials = np.arange(T) if ctx.mode == "all" else np.array([T - 1])
+    seeds = [int(s) for s in traj.seeds]
+    app = application_id(ctx.grid, ctx.key, ctx.first, ctx.last)
+
+    # Rows go in (step, trial) order: the SDK sorts a chunk by its first timeline by name
+    # ("step") unless it is sorted already, which would triple the cost of send_columns.
+    def index(count: int) -> list[Any]:
+        trial = np.tile(trials, count)
+        step = np.repeat(np.arange(count), len(trials))
+        time = ((trial * S + step) * dt_ns).astype("timedelta64[ns]")
+        return [rr.TimeColumn("trial", sequence=trial), rr.TimeColumn("step", sequence=step),
+                rr.TimeColumn("time", duration=time)]
+
+    at_states, at_steps = index(S1), index(S)
+    t_all = np.arange(T)
+    t_end = ((t_all + 1) * S * dt_ns).astype("timedelta64[ns]")  # a trial's row: at its end
+    at_trials = [rr.TimeColumn("trial", sequence=t_all), rr.TimeColumn("time", duration=t_end)]
+
+    with _no_log_time():
+        rec = rr.RecordingStream(app, recording_id=recording_id(ctx.key, ctx.first, ctx.last),
+                                 send_properties=False)
+    try:
+        with _no_log_time():
+            rec.save(path, default_blueprint=blueprint(app, seeds, seeds[0]))
+        # Properties go through the batcher: a flush after each keeps a fixed order.
+        rec.send_recording_name(f"{ctx.grid} {ctx.label} seeds {ctx.first}-{ctx.last}")
+        rec.flush()
+        rec.send_property("cell", rr.AnyValues(grid=ctx.grid, key=ctx.key, label=ctx.label,
+                                               config=ctx.cell_json))
+        rec.flush()
+        rec.send_property("job", rr.AnyValues(seeds=np.asarray(seeds, dtype=np.int64),
+                                              log=ctx.mode, trials=T, steps=S,
+                                              dt=float(info["dt"]),
+                                              trajectory_info=json.dumps(info, sort_keys=True)))
+        rec.flush()
+
+        def series(entity: str, values: np.ndarray, indexes: list[Any], label: str) -> None:
+            """``values``: (trials, steps) per step, (trials,) per trial."""
+            # the legend name: a static column (no index), sent directly like the data
+            rec.send_columns(entity, indexes=[], columns=rr.SeriesLines.columns(names=[label]))
+            flat = np.ascontiguousarray(values.T).reshape(-1)
+            rec.send_columns(entity, indexes=indexes, columns=rr.Scalars.columns(scalars=flat))
+
+        for b, seed in enumerate(seeds):
+            e = exp_path(seed)
+            for j, (name, unit) in enumerate(zip(info["state_names"], info["state_units"])):
+                series(f"{e}/state/{name}", traj.states[b][trials][..., j], at_states,
+                       f"{name} [{unit}]")
+            for j, (name, unit) in enumerate(zip(info["action_names"], info["action_units"])):
+                series(f"{e}/action/{name}", traj.actions[b][trials][..., j], at_steps,
+                       f"{name} [{unit}]")
+            series(f"{e}/reward", traj.rewards[b][trials], at_steps, "reward")
+            for name, value in traj.components.items():
+                series(f"{e}/reward_components/{name}", value[b][trials], at_steps,
+                       f"reward part {name}")
+            for name, value in traj.events.items():
+                series(f"{e}/event/{name}", value[b][trials], at_steps, name)
+            series(f"{e}/learning/return", traj.returns[b], at_trials, f"experiment {seed}")
+            series(f"{e}/learning/discounted_return", traj.discounted[b], at_trials,
+                   f"experiment {seed} (discounted)")
+            for name, value in traj.diagnostics.items():
+                series(f"{e}/learning/diag/{name}", value[b], at_trials, name)
+            if b == B // 2:
+                rec.flush()
+                pause_point("rrd")
+    finally:
+        rec.flush()
+        rec.disconnect()

@@ -1,0 +1,172 @@
+"""Throughput of the LLR learners: experiment-steps per second on one core.
+
+``python -m bench.perf`` drives the arm plant, the quadratic reward and each learner (MLAC,
+SAC) with a plain act → step → reward → update loop, B experiments at a time. It first runs
+enough exploring trials to fill the actor and critic memories (the steady state of a long
+experiment: every insertion then replaces a sample), then times ``--trials`` more trials,
+plant and reward included. One experiment-step is one row of one batched step.
+
+The loop is the script's own (no files, no workers): it measures the learners' kernels.
+``--grid NAME`` instead times a whole grid through the CLI (``rewardlab run``), as a user runs
+it: wall time, experiment-steps per second per core, and the peak memory of the process tree
+(sampled from /proc), with the results written to a temporary folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from bench.seeding import Role, generators
+from bench.types import Transition
+from plants.arm import Arm, ArmConfig
+from rewards.arm import Quadratic, SetPointConfig
+
+
+def build(name: str, batch: int, base_seed: int = 0, **overrides):
+    """(plant, reward, learner) for ``name`` in {"mlac", "sac"} with ``batch`` experiments."""
+    if name == "mlac":
+        from learners.mlac import Mlac as cls
+    elif name == "sac":
+        from learners.sac import Sac as cls
+    else:
+        raise ValueError(f"unknown learner {name!r}")
+    plant = Arm(ArmConfig())
+    reward = Quadratic(SetPointConfig(), plant.state_spec, plant.action_spec)
+    seeds = list(range(batch))
+    config = replace(cls.Config(), **overrides)
+    learner = cls(config, plant.state_spec, plant.action_spec,
+                  generators(base_seed, seeds, Role.LEARNER_EXPLORE),
+                  generators(base_seed, seeds, Role.LEARNER_INIT), reward)
+    return plant, reward, learner
+
+
+def run_trial(plant, reward, learner, trial: int, steps: int, explore: bool = True,
+              record: bool = False):
+    """One trial of ``steps`` steps; returns the (B,) undiscounted return (and, if ``record``,
+    the states (B, steps+1, n), actions (B, steps, m), rewards (B, steps), diagnostics)."""
+    B = learner.batch
+    x = plant.initial_state(generators(0, range(B), Role.PLANT_INIT))
+    active = np.ones(B, dtype=bool)
+    learner.reset_trial(trial, explore)
+    ret = np.zeros(B)
+    xs, us, rs, ds = [x], [], [], []
+    for k in range(steps):
+        u = learner.act(x, explore)
+        xn = plant.step(x, u)
+        r = reward(x, u, xn)
+        diag = learner.update(Transition(x, u, r, xn, k, trial, explore, active))
+        ret += r
+        if record:
+            xs.append(xn)
+            us.append(u)
+            rs.append(r)
+            ds.append(diag)
+        x = xn
+    if record:
+        diags = {key: np.stack([d[key] for d in ds], axis=1) for key in ds[0]} if ds else {}
+        return ret, np.stack(xs, axis=1), np.stack(us, axis=1), np.stack(rs, axis=1), diags
+    return ret
+
+
+def measure(name: str, batch: int, trials: int, steps: int = 100) -> dict[str, float]:
+    """Fill the memories, then time ``trials`` trials one by one (CPU time of this process)."""
+    plant, reward, learner = build(name, batch)
+    warm = 0
+    while (learner.actor.fill.min() < learner.actor.spec.capacity
+           or learner.critic.fill.min() < learner.critic.spec.capacity):
+        run_trial(plant, reward, learner, warm, steps)
+        warm += 1
+    per_trial = []
+    for j in range(trials):
+        c0 = time.process_time()
+        run_trial(plant, reward, learner, warm + j, steps)
+        per_trial.append(batch * steps / (time.process_time() - c0))
+    return {"warmup_trials": warm, "experiment_steps": batch * trials * steps,
+            "median": float(np.median(per_trial)), "best": float(np.max(per_trial)),
+            "worst": float(np.min(per_trial))}
+
+
+def _tree_rss(pid: int) -> int:
+    """Resident memory of a process and its descendants, in bytes (Linux /proc)."""
+    import os
+    total, stack = 0, [pid]
+    while stack:
+        p = stack.pop()
+        try:
+            with open(f"/proc/{p}/status") as fh:
+                for line in fh:
+                    if line.startswith("VmRSS:"):
+                        total += int(line.split()[1]) * 1024
+            for task in os.listdir(f"/proc/{p}/task"):
+                with open(f"/proc/{p}/task/{task}/children") as fh:
+                    stack.extend(int(c) for c in fh.read().split())
+        except (OSError, ValueError):
+            continue
+    return total
+
+
+def time_grid(grid: str, workers: int | None, log: str) -> dict[str, float]:
+    """Run ``rewardlab run GRID`` into a temporary folder; wall time, steps/s/core, peak RSS."""
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    from bench.grid import Grid, resolve_all
+    g = Grid.load(grid)
+    steps = len(resolve_all(g)) * g.experiments * g.trials * g.steps
+    cores = workers or os.cpu_count() or 1
+    with tempfile.TemporaryDirectory() as out:
+        cmd = [sys.executable, "-m", "bench", "run", grid, "--out", out, "--progress", "none",
+               "--log", log] + (["--workers", str(workers)] if workers else [])
+        start = time.perf_counter()
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL)
+        peak = 0
+        while proc.poll() is None:
+            peak = max(peak, _tree_rss(proc.pid))
+            time.sleep(0.2)
+        wall = time.perf_counter() - start
+        if proc.returncode != 0:
+            raise SystemExit(f"rewardlab run {grid} failed with status {proc.returncode}")
+        size = sum(f.stat().st_size for f in __import__("pathlib").Path(out).rglob("*")
+                   if f.is_file())
+    return {"steps": steps, "wall": wall, "per_core": steps / wall / cores,
+            "peak_rss": peak, "bytes": size}
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m bench.perf",
+                                     description=__doc__.split("\n")[0])
+    parser.add_argument("--batch", type=int, default=50, help="experiments per batch (B)")
+    parser.add_argument("--trials", type=int, default=10, help="timed trials (100 steps each)")
+    parser.add_argument("--learners", nargs="+", default=["mlac", "sac"])
+    parser.add_argument("--grid", default=None, help="time this grid end to end instead")
+    parser.add_argument("--workers", type=int, default=None, help="with --grid: workers")
+    parser.add_argument("--log", default="none", choices=("all", "final", "none"),
+                        help="with --grid: the run's --log option")
+    args = parser.parse_args(argv)
+    if args.grid:
+        r = time_grid(args.grid, args.workers, args.log)
+        print(f"grid {args.grid} (--log {args.log}): {r['steps']:,} experiment-steps in "
+              f"{r['wall']:.1f} s wall = {r['steps'] / r['wall']:,.0f} steps/s, "
+              f"{r['per_core']:,.0f} steps/s per core; peak memory of the process tree "
+              f"{r['peak_rss'] / 2**20:,.0f} MiB; results {r['bytes'] / 2**20:,.1f} MiB")
+        return
+    print(f"B = {args.batch}, {args.trials} timed trials of 100 steps with full memories, "
+          "plant and reward included; experiment-steps/s per core (CPU time), per trial:")
+    for name in args.learners:
+        t = time.perf_counter()
+        run_trial(*build(name, 1), 0, 2)  # import, load (or first compile) the kernels
+        load = time.perf_counter() - t
+        res = measure(name, args.batch, args.trials)
+        print(f"{name:5s} median {res['median']:7.0f}  best {res['best']:7.0f}  worst "
+              f"{res['worst']:7.0f}   ({res['warmup_trials']} warm-up trials; kernels "
+              f"loaded in {load:.1f} s)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,359 @@
+"""``differential_ac`` (the reward-shaping paper's pseudocode) and ``discounted_ac`` (its baseline).
+
+The paper (``000_67690eca70a05920``, Sec. III; Sutton & Barto 2018, §13.6) gives, per step::
+
+    A ~ π(·|S, θ);  take A, observe S', R
+    δ  ← R − R̄ + v̂(S', w) − v̂(S, w)
+    R̄  ← R̄ + α_R̄ δ
+    w  ← w + α_w δ ∇v̂(S, w)
+    θ  ← θ + α_θ δ ∇ln π(A|S, θ)
+
+``discounted_ac`` is the same actor-critic with a discount factor instead of R̄:
+δ = R + γ v̂(S') − v̂(S) (the continuing-task form, without S&B's I = γ^t factor, which would
+switch learning off on a continuing task). With eligibility traces (λ_w, λ_θ > 0, S&B §13.6)
+the gradients are accumulated in z_w ← γλ_w z_w + ∇v̂(S), z_θ ← γλ_θ z_θ + ∇ln π (γ = 1 for
+the differential learner) and w, θ move by α δ z.
+
+Function approximation, all linear in the same features φ(S) (:mod:`learners.tiles`: by
+default 8 tilings of 8 × 8 tiles over every observation column, periodic where the spec says
+``wrap``, plus a bias), so ∇v̂ = φ:
+
+- critic v̂(S) = w · φ(S);
+- actor: a Gaussian per action dimension with mean μ = c + h tanh(θ_μ · φ(S)) (c, h the centre
+  and half-width of the action bounds: the mean cannot leave them) and either a fixed σ or a
+  learned, bounded σ = σ_min + (σ_max − σ_min) sigmoid(θ_σ · φ(S)) (initialised at ``sigma``).
+  ∇ln π uses the sampled A before the plant saturates it; ``act`` returns clip(A, bounds).
+
+Step sizes are per active feature: α_w = alpha_w / n_active (likewise α_θ), n_active = tilings
++ 1, the usual tile-coding normalisation. All parameters start at zero (R̄ too), σ at
+``sigma``. Rows are independent: row i uses its own parameters and draws its exploration noise
+from ``rngs[i]`` only (in blocks of 512 steps, consumed in order); every array has the batch
+first and is updated by a scalar loop per row (numba), so batching never changes a number.
+Diagnostics per step (B,): ``td_error`` (δ), ``sigma`` (mean σ over action dimensions), and for
+the differential learner ``avg_reward`` (R̄ after the update). The final greedy trial
+(explore = False) acts with μ and updates the critic (and R̄) but not the actor.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numba
+import numpy as np
+
+from bench.errors import ConfigError
+from bench.types import ArraySpec, Transition
+from learners.tiles import TileCoder
+
+NOISE_BLOCK = 512
+
+
+@dataclass(frozen=True)
+class _Common:
+    tiles: int = 8
+    """Tiles per tiled observation dimension."""
+    tilings: int = 8
+    """Number of tilings."""
+    dims: tuple[int, ...] = ()
+    """Observation columns to tile (empty: all of them)."""
+    alpha_w: float = 0.1
+    """Critic step size, divided by the number of active features."""
+    alpha_theta: float = 0.05
+    """Actor step size (mean and σ), divided by the number of active features."""
+    sigma: float = 0.5
+    """Exploration σ (in action units): fixed, or the initial value when learned."""
+    learn_sigma: bool = False
+    """Learn σ = σ_min + (σ_max − σ_min) sigmoid(θ_σ · φ)."""
+    sigma_min: float = 0.05
+    """Lower bound of a learned σ."""
+    sigma_max: float = 1.5
+    """Upper bound of a learned σ."""
+    lambda_w: float = 0.0
+    """Critic trace decay λ_w (0: no traces)."""
+    lambda_theta: float = 0.0
+    """Actor trace decay λ_θ (0: no traces)."""
+    reset_traces: bool = False
+    """Clear the traces at every trial start (for episodic schedules)."""
+
+    def _check(self, who: str) -> None:
+        def bad(problem: str, fix: str) -> None:
+            raise ConfigError(f"learner {who}: {problem}", fix)
+
+        if self.tiles < 1 or self.tilings < 1:
+            bad("tiles and tilings must be >= 1", "use e.g. 8 and 8")
+        for name in ("alpha_w", "alpha_theta", "sigma"):
+            if getattr(self, name) < 0 or (name == "sigma" and self.sigma <= 0):
+                bad(f"{name} must be positive, got {getattr(self, name)}", f"set {name} > 0")
+        if self.learn_sigma and not (0 < self.sigma_min < self.sigma < self.sigma_max):
+            bad("a learned σ needs 0 < sigma_min < sigma < sigma_max", "fix the σ bounds")
+        for name in ("lambda_w", "lambda_theta"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                bad(f"{name} must be in [0, 1]", f"set {name} in [0, 1]")
+
+
+@dataclass(frozen=True)
+class DifferentialConfig(_Common):
+    alpha_rbar: float = 0.01
+    """Step size of the average-reward estimate R̄ (not divided)."""
+
+    def __post_init__(self) -> None:
+        self._check("differential_ac")
+        if self.alpha_rbar < 0:
+            raise ConfigError("learner differential_ac: alpha_rbar must be >= 0", "use >= 0")
+
+
+@dataclass(frozen=True)
+class DiscountedConfig(_Common):
+    gamma: float = 0.99
+    """Discount factor γ of the critic's TD target."""
+
+    def __post_init__(self) -> None:
+        self._check("discounted_ac")
+        if not 0.0 <= self.gamma < 1.0:
+            raise ConfigError(f"learner discounted_ac: gamma must be in [0, 1), got "
+                              f"{self.gamma}", "use differential_ac for the average reward")
+
+
+class _ActorCritic:
+    TEST_PLANT = "unicycle"
+    """The plant the contract checker drives this learner with (its observation space)."""
+    TEST_REWARD = "shaped"
+    """The reward it is checked with on that plant."""
+    VERSION = "1"
+    average = True
+
+    def __init__(self, config: Any, state_spec: ArraySpec, action_spec: ArraySpec,
+                 rngs: Sequence[np.random.Generator],
+                 init_rngs: Sequence[np.random.Generator], reward: Any = None) -> None:
+        c = self.config = config
+        self.coder = TileCoder.from_spec(state_spec, dims=c.dims or None, tiles=c.tiles,
+                                         n_tilings=c.tilings, bias=True)
+        B, m, F = len(rngs), action_spec.size, self.coder.n_features
+        self._rngs = list(rngs)
+        self._low, self._high = action_spec.low_array, action_spec.high_array
+        if not (np.isfinite(self._low).all() and np.isfinite(self._high).all()):
+            raise ConfigError("learner: the Gaussian policy needs finite action bounds",
+                              "use a plant with bounded actions")
+        self._center = 0.5 * (self._low + self._high)
+        self._half = 0.5 * (self._high - self._low)
+        self.w = np.zeros((B, F))
+        self.theta_mu = np.zeros((B, m, F))
+        self.theta_sigma = np.zeros((B, m, F))
+        if c.learn_sigma:
+            p = (c.sigma - c.sigma_min) / (c.sigma_max - c.sigma_min)
+            self.theta_sigma[:, :, F - 1] = math.log(p / (1.0 - p))  # the bias feature
+        self.rbar = np.zeros(B)
+        traces = c.lambda_w > 0 or c.lambda_theta > 0
+        shape_w, shape_t = ((B, F), (B, m, F)) if traces else ((B, 0), (B, m, 0))
+        self.z_w = np.zeros(shape_w)
+        self.z_mu = np.zeros(shape_t)
+        self.z_sigma = np.zeros(shape_t if c.learn_sigma else (B, m, 0))
+        self._noise = np.empty((B, NOISE_BLOCK * m))
+        self._noise_pos = NOISE_BLOCK * m
+        n = self.coder.n_active
+        self._params = np.array([
+            c.alpha_w / n, c.alpha_theta / n, getattr(c, "alpha_rbar", 0.0),
+            getattr(c, "gamma", 1.0), c.lambda_w, c.lambda_theta, c.sigma, c.sigma_min,
+            c.sigma_max, 1.0 if self.average else 0.0, 1.0 if c.learn_sigma else 0.0,
+            1.0 if traces else 0.0], dtype=np.float64)
+        m_shape = (B, m)
+        self._a = np.zeros(m_shape)
+        self._mu = np.zeros(m_shape)
+        self._sig = np.zeros(m_shape)
+        self._tanh = np.zeros(m_shape)
+        self._sgm = np.zeros(m_shape)
+        self._obs = None        # the observation of the last act() ...
+        self._idx = None        # ... and its features
+        self._next_obs = None   # x_next of the last update() and its features
+        self._next_idx = None
+
+    # ------------------------------------------------------------------ acting
+
+    def reset_trial(self, trial: int, explore: bool) -> None:
+        if self.config.reset_traces:
+            for z in (self.z_w, self.z_mu, self.z_sigma):
+                z[...] = 0.0
+
+    def _features(self, x: np.ndarray) -> np.ndarray:
+        if x is self._next_obs and self._next_idx is not None:
+            return self._next_idx
+        return self.coder.indices(x)
+
+    def _draw(self) -> np.ndarray:
+        m = self._a.shape[1]
+        if self._noise_pos + m > self._noise.shape[1]:
+            for i, rng in enumerate(self._rngs):
+                self._noise[i] = rng.standard_normal(self._noise.shape[1])
+            self._noise_pos = 0
+        eps = self._noise[:, self._noise_pos:self._noise_pos + m]
+        self._noise_pos += m
+        return eps
+
+    def act(self, x: np.ndarray, explore: bool) -> np.ndarray:
+        idx = self._features(x)
+        eps = self._draw() if explore else np.zeros_like(self._a)
+        u = np.empty_like(self._a)
+        _act_rows(idx, self.theta_mu, self.theta_sigma, self._params, self._center,
+                  self._half, eps, explore, self._a, self._mu, self._sig, self._tanh,
+                  self._sgm, u)
+        self._obs, self._idx = x, idx
+        return u
+
+    # ------------------------------------------------------------------ learning
+
+    def update(self, transition: Transition) -> dict[str, np.ndarray]:
+        tr = transition
+        if tr.x is not self._obs:
+            # Not the observation of the last act(): take the applied action as the sample.
+            self._idx = self.coder.indices(tr.x)
+            u = np.empty_like(self._a)
+            _act_rows(self._idx, self.theta_mu, self.theta_sigma, self._params, self._center,
+                      self._half, np.zeros_like(self._a), False, self._a, self._mu,
+                      self._sig, self._tanh, self._sgm, u)
+            self._a[...] = tr.u
+            self._obs = tr.x
+        idx1 = self.coder.indices(tr.x_next)
+        delta = np.empty(self.w.shape[0])
+        reward = np.ascontiguousarray(tr.reward, dtype=np.float64)
+        active = np.ascontiguousarray(tr.active, dtype=np.bool_)
+        _update_rows(self._idx, idx1, reward, active, bool(tr.explore), self.w, self.theta_mu,
+                     self.theta_sigma, self.rbar, self.z_w, self.z_mu, self.z_sigma, self._a,
+                     self._mu, self._sig, self._tanh, self._sgm, self._half, self._params,
+                     delta)
+        self._next_obs, self._next_idx = tr.x_next, idx1
+        diag = {"td_error": delta, "sigma": self._sig.mean(axis=1)}
+        if self.average:
+            diag["avg_reward"] = self.rbar.copy()
+        return diag
+
+    # ------------------------------------------------------------------ inspection
+
+    def value(self, x: np.ndarray) -> np.ndarray:
+        """v̂(x) per row (B,)."""
+        idx = self.coder.indices(x)
+        return np.take_along_axis(self.w, idx, axis=1).sum(axis=1)
+
+    def policy(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(μ, σ) of the current policy at x, each (B, m)."""
+        idx = self.coder.indices(x)
+        a, mu, sig, t, s, u = (np.empty_like(self._a) for _ in range(6))
+        _act_rows(idx, self.theta_mu, self.theta_sigma, self._params, self._center,
+                  self._half, np.zeros_like(self._a), False, a, mu, sig, t, s, u)
+        return mu, sig
+
+
+class DifferentialAC(_ActorCritic):
+    """The average-reward (differential) actor-critic of the paper's pseudocode."""
+
+    Config = DifferentialConfig
+    average = True
+
+
+class DiscountedAC(_ActorCritic):
+    """The same actor-critic with a discount factor γ instead of R̄."""
+
+    Config = DiscountedConfig
+    average = False
+
+
+@numba.njit(cache=True)
+def _act_rows(idx, th_mu, th_sig, p, center, half, eps, explore, a_out, mu_out, sig_out,
+              tanh_out, sgm_out, u_out):  # pragma: no cover - jit
+    sigma0, smin, smax, learn = p[6], p[7], p[8], p[10] > 0.5
+    B, n = idx.shape
+    m = th_mu.shape[1]
+    for i in range(B):
+        for a in range(m):
+            z = 0.0
+            for k in range(n):
+                z += th_mu[i, a, idx[i, k]]
+            t = math.tanh(z)
+            mu = center[a] + half[a] * t
+            if learn:
+                y = 0.0
+                for k in range(n):
+                    y += th_sig[i, a, idx[i, k]]
+                s = 1.0 / (1.0 + math.exp(-y))
+                sig = smin + (smax - smin) * s
+            else:
+                s = 0.0
+                sig = sigma0
+            act = mu + sig * eps[i, a] if explore else mu
+            a_out[i, a] = act
+            mu_out[i, a] = mu
+            sig_out[i, a] = sig
+            tanh_out[i, a] = t
+            sgm_out[i, a] = s
+            u_out[i, a] = min(max(act, center[a] - half[a]), center[a] + half[a])
+
+
+@numba.njit(cache=True)
+def _update_rows(idx, idx1, reward, active, explore, w, th_mu, th_sig, rbar, z_w, z_mu, z_sig,
+                 a_s, mu_s, sig_s, tanh_s, sgm_s, half, p, delta_out):  # pragma: no cover - jit
+    alpha_w, alpha_t, alpha_r, gamma = p[0], p[1], p[2], p[3]
+    lam_w, lam_t, smin, smax = p[4], p[5], p[7], p[8]
+    average, learn, traces = p[9] > 0.5, p[10] > 0.5, p[11] > 0.5
+    disc = 1.0 if average else gamma
+    B, n = idx.shape
+    m = th_mu.shape[1]
+    F = w.shape[1]
+    for i in range(B):
+        if not active[i]:
+            delta_out[i] = 0.0
+            continue
+        v = 0.0
+        v1 = 0.0
+        for k in range(n):
+            v += w[i, idx[i, k]]
+            v1 += w[i, idx1[i, k]]
+        if average:
+            delta = reward[i] - rbar[i] + v1 - v
+            rbar[i] += alpha_r * delta
+        else:
+            delta = reward[i] + gamma * v1 - v
+        delta_out[i] = delta
+        # critic: ∇v̂(S) = φ(S)
+        if traces:
+            for f in range(F):
+                z_w[i, f] *= disc * lam_w
+            for k in range(n):
+                z_w[i, idx[i, k]] += 1.0
+            for f in range(F):
+                w[i, f] += alpha_w * delta * z_w[i, f]
+        else:
+            for k in range(n):
+                w[i, idx[i, k]] += alpha_w * delta
+        if not explore:
+            continue
+        # actor: ∇ln π(A|S) for the tanh-bounded mean and the sigmoid-bounded σ
+        for a in range(m):
+            sig = sig_s[i, a]
+            diff = a_s[i, a] - mu_s[i, a]
+            g_mu = diff / (sig * sig) * half[a] * (1.0 - tanh_s[i, a] * tanh_s[i, a])
+            g_sig = 0.0
+            if learn:
+                s = sgm_s[i, a]
+                g_sig = (diff * diff / (sig * sig * sig) - 1.0 / sig) * (smax - smin) \
+                    * s * (1.0 - s)
+            if traces:
+                for f in range(F):
+                    z_mu[i, a, f] *= disc * lam_t
+                for k in range(n):
+                    z_mu[i, a, idx[i, k]] += g_mu
+                for f in range(F):
+                    th_mu[i, a, f] += alpha_t * delta * z_mu[i, a, f]
+                if learn:
+                    for f in range(F):
+                        z_sig[i, a, f] *= disc * lam_t
+                    for k in range(n):
+                        z_sig[i, a, idx[i, k]] += g_sig
+                    for f in range(F):
+                        th_sig[i, a, f] += alpha_t * delta * z_sig[i, a, f]
+            else:
+                for k in range(n):
+                    th_mu[i, a, idx[i, k]] += alpha_t * delta * g_mu
+                    if learn:
+                        th_sig[i, a, idx[i, k]] += alpha_t * delta * g_sig

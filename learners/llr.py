@@ -1,0 +1,799 @@
+"""Batched local linear regression (LLR), the approximator of MLAC and SAC (spec ``mlac.md``).
+
+One memory per experiment, all of them in one set of arrays (batch axis first):
+
+- ``X (B, N, d)`` sample inputs (a view of ``XT (B, d, N)``, the column-major layout the
+  distance loops vectorise over), ``Y (B, N, m)`` sample outputs,
+- ``score (B, N)`` redundancy scores, ``trace (B, N)`` eligibility traces,
+- ``fill (B,)`` the number of samples held, ``last (B,)`` the slot of the last insertion
+  (−1 before the first one).
+
+Only the first ``fill[b]`` slots of row b are ever read. Every batched operation loops over the
+rows inside one compiled (numba) function; row b reads and writes row b alone, and no result
+depends on how many rows there are, so a B = 50 call equals fifty B = 1 calls bit for bit.
+
+Semantics (spec, "LLR approximator"), with the choices the spec leaves open:
+
+Query at q (``LLR.query``):
+  1. Empty memory: output 0, gradient 0, no neighbours.
+  2. Distance Σ_j |W_j (q_j − x_ij)| (summed over j in order), the difference of every
+     wrapping column wrapped to (−π, π] first: one ±2π shift (exact) when that lands in
+     (−π, π], else a − 2π·ceil((a − π) / 2π). The map of ``bench.types.wrap_angle`` up to the
+     last bit, and valid for queries outside (−π, π] (the critic is queried at the model's
+     unwrapped prediction).
+  3. The K' = min(fill, K) nearest samples, ordered by (distance, slot): ties go to the lower
+     slot.
+  4. Regressors [x_i, 1]; a wrapping column becomes wrap(x_ij − q_j) and the query's coordinate
+     0 there (the fit is centred on the query). Non-wrapping columns stay raw. The fit is the
+     minimum-norm least-squares solution (the semantics of ``np.linalg.lstsq``: singular values
+     ≤ eps·max(K', d+1)·σ_max count as zero), computed by Householder QR and a one-sided Jacobi
+     SVD of R written out here (LAPACK through numba costs more than the whole fit).
+  5. Robust fallback (``robust=True``): q must lie *strictly* inside the axis-aligned bounding
+     box of its neighbours' inputs, in the local coordinates of step 4 (wrapping columns as
+     wrapped differences to the query, which sits at 0). Otherwise the output is the nearest
+     neighbour's output, the gradient 0, and that one sample is the neighbour set. The test
+     runs before step 6 (as in libacrl), so one or two samples give the fallback as well.
+  6. If K' < d + 1: output 0, gradient 0 (β = 0, as libacrl). Otherwise output [q', 1] β and
+     gradient β without the bias row. Centring shifts the angle coordinate only, so the
+     gradient is the slope of the local model in the original inputs: ∂ŷ/∂x_j = β_j.
+
+  Besides output and gradient a query returns the neighbour set, each neighbour's local-fit
+  value (row i of A β; its own output under the fallback; 0 if K' < d + 1) and its redundancy
+  measure s_i: the distance (``score="distance"``) or ‖y_i − ŷ_i‖² (``score="misfit"``; 0 under
+  the fallback, where the fit is the sample itself).
+
+Insert (x, y) (``LLR.insert``):
+  1. Query at x; every neighbour's output becomes its local-fit value (smoothing). With
+     K' < d + 1 the fit is 0, so those neighbours are set to 0, as in libacrl.
+  2. Neighbour scores m_i ← c m_i + (1 − c) s_i, c = ``score_decay`` (0.95).
+  3. New score: the mean neighbour distance (‖x‖₂ if the memory is empty), or ‖ŷ(x) − y‖².
+  4. Slot: the next free one while not full, else the lowest score (lowest slot on ties),
+     taken after step 2.
+  5. Write x, y, the score, trace 0; ``last`` = slot.
+
+Update (err, x, y) (``LLR.update``), spec steps 1–4:
+  1. e ← γλ e (``trace_decay``) on every sample.
+  2. Query at x; e_i ← 1 on its neighbours, except slot ``last`` (the previous insertion).
+  3. Insert (x, y); the new slot's trace ← 1.
+  4. Every sample: y_i ← clip(y_i + (e_i err) α, low, high).
+
+The query at x of steps 2 and 3 is one query (the memory does not change in between). A caller
+that already holds the query at x on the current memory may pass it (``query=``): it is reused
+only if the memory has not changed since and the points are the same, else it is recomputed.
+``query_many`` answers several point sets in one pass over the rows.
+
+Numerics: no BLAS or LAPACK and no reduction over rows, so nothing depends on B; the kernels
+are compiled with ``cache=True`` (the first process compiles, later ones load the cache).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numba import njit
+
+TWO_PI = 2.0 * np.pi
+EPS = float(np.finfo(np.float64).eps)
+
+# Query status per row.
+EMPTY = 0
+"""No samples in memory: output 0, gradient 0."""
+UNDERDETERMINED = 1
+"""K' < d + 1 neighbours (and no fallback): output 0, gradient 0."""
+FALLBACK = 2
+"""Robust fallback: the nearest neighbour's output, gradient 0."""
+FIT = 3
+"""A local linear fit through K' ≥ d + 1 neighbours."""
+
+
+# --------------------------------------------------------------------------------------------
+# Compiled kernels
+# --------------------------------------------------------------------------------------------
+
+@njit(cache=True, inline="always")
+def _wrap(a):
+    """Wrap an angle difference to (−π, π]: one ±2π shift (a single rounding) when that lands
+    in (−π, π], else a − 2π·ceil((a − π) / 2π). ``bench.types.wrap_angle`` up to rounding."""
+    if a > np.pi:
+        b = a - TWO_PI
+    elif a <= -np.pi:
+        b = a + TWO_PI
+    else:
+        return a
+    if -np.pi < b <= np.pi:
+        return b
+    return a - TWO_PI * np.ceil((a - np.pi) / TWO_PI)
+
+
+@njit(cache=True)
+def _distances(q, XT, n, W, wrap, dist):
+    """dist[i] = Σ_j |W_j (q_j − x_ij)| for i < n, wrapping columns wrapped (query step 2).
+
+    ``XT (d, N)`` holds the inputs column by column, so that the loops vectorise. The fast
+    loop shifts a wrapped difference by 2π once (``_wrap``'s first case); if that is not
+    enough anywhere (a query far outside (−π, π]) the distances are recomputed with ``_wrap``.
+    """
+    d = XT.shape[0]
+    far = False
+    for j in range(d):
+        qj = q[j]
+        wj = W[j]
+        xj = XT[j]
+        if wrap[j]:
+            for i in range(n):
+                a = qj - xj[i]
+                a = a - TWO_PI if a > np.pi else a
+                a = a + TWO_PI if a <= -np.pi else a
+                far |= (a > np.pi) | (a <= -np.pi)
+                v = abs(wj * a)
+                dist[i] = v if j == 0 else dist[i] + v
+        else:
+            for i in range(n):
+                v = abs(wj * (qj - xj[i]))
+                dist[i] = v if j == 0 else dist[i] + v
+    if far:
+        for i in range(n):
+            s = 0.0
+            for j in range(d):
+                a = q[j] - XT[j, i]
+                s += abs(W[j] * (_wrap(a) if wrap[j] else a))
+            dist[i] = s
+
+
+_BLOCK = 8
+
+
+@njit(cache=True, inline="always")
+def _insert_sorted(meas, nb, pos, di, i):
+    """Put (di, i) at position ``pos`` or lower of the ascending list meas/nb, after equals."""
+    while pos > 0 and meas[pos - 1] > di:
+        meas[pos] = meas[pos - 1]
+        nb[pos] = nb[pos - 1]
+        pos -= 1
+    meas[pos] = di
+    nb[pos] = i
+
+
+@njit(cache=True)
+def _smallest(values, n, kk, meas, nb, bound, first, stride):
+    """Insertion-select the kk smallest of the candidates ``values[i] <= bound`` (i < n) in
+    index order, by (value, index), into meas/nb; blocks of ``stride`` whose ``first`` entry
+    (a lower bound of the block) exceeds ``bound`` are skipped. Returns how many were kept."""
+    cnt = 0
+    thr = np.inf
+    for blk in range(0, n, stride):
+        if stride > 1 and not first[blk // stride] <= bound:
+            continue
+        for i in range(blk, min(n, blk + stride)):
+            di = values[i]
+            if not di <= bound:
+                continue
+            if cnt < kk:
+                _insert_sorted(meas, nb, cnt, di, i)
+                cnt += 1
+                if cnt == kk:
+                    thr = meas[kk - 1]
+            elif di < thr:
+                _insert_sorted(meas, nb, kk - 1, di, i)
+                thr = meas[kk - 1]
+    return cnt
+
+
+@njit(cache=True)
+def _select(dist, n, kk, meas, nb, bmin):
+    """The kk nearest (query step 3): the kk smallest of dist[:n] by (distance, index) into
+    meas[:kk] / nb[:kk], ascending; returns kk (fewer only if distances are NaN).
+
+    A later equal distance never displaces an earlier one, so ties go to the lower index.
+    Prefilter (same result as a full scan, fewer unpredictable branches): take the minima of
+    blocks of 8 and a bound T with at least kk block minima ≤ T (so at least kk distances are
+    ≤ T, and no distance > T can be among the kk nearest), narrowed by bisection until at most
+    1.5·kk blocks qualify; then scan only those blocks, in index order.
+    """
+    nblk = (n + _BLOCK - 1) // _BLOCK
+    if nblk <= 2 * kk:
+        return _smallest(dist, n, kk, meas, nb, np.inf, bmin, 1)
+    for blk in range(nblk):
+        base = blk * _BLOCK
+        v = dist[base]
+        for i in range(base + 1, min(n, base + _BLOCK)):
+            w = dist[i]
+            v = w if w < v else v
+        bmin[blk] = v
+    lo = bmin[0]
+    hi = bmin[0]
+    for i in range(kk):                      # the largest of kk block minima: a valid bound
+        hi = bmin[i] if bmin[i] > hi else hi
+    for i in range(nblk):
+        lo = bmin[i] if bmin[i] < lo else lo
+    c = 0
+    for i in range(nblk):
+        c += bmin[i] <= hi
+    if c < kk:                               # NaN distances
+        return _smallest(dist, n, kk, meas, nb, np.inf, bmin, 1)
+    for _ in range(60):
+        if c <= kk + kk // 2:
+            break
+        mid = 0.5 * (lo + hi)
+        if not (lo < mid and mid < hi):      # no progress (many equal block minima)
+            break
+        cm = 0
+        for i in range(nblk):
+            cm += bmin[i] <= mid
+        if cm >= kk:
+            hi = mid
+            c = cm
+        else:
+            lo = mid
+    return _smallest(dist, n, kk, meas, nb, hi, bmin, _BLOCK)
+
+
+@njit(cache=True)
+def _argmin(s, n, lanes):
+    """The first index of the smallest of s[:n] (insert step 4), via 8 lane minima."""
+    full = n // _BLOCK
+    for t in range(_BLOCK):
+        lanes[t] = s[0]
+    for blk in range(full):
+        base = blk * _BLOCK
+        for t in range(_BLOCK):
+            v = s[base + t]
+            lanes[t] = v if v < lanes[t] else lanes[t]
+    lowest = lanes[0]
+    for t in range(1, _BLOCK):
+        lowest = lanes[t] if lanes[t] < lowest else lowest
+    for i in range(full * _BLOCK, n):
+        lowest = s[i] if s[i] < lowest else lowest
+    for i in range(n):
+        if s[i] == lowest:
+            return i
+    # NaN scores only: fall back to a plain scan.
+    slot = 0
+    for i in range(1, n):
+        if s[i] < s[slot]:
+            slot = i
+    return slot
+
+
+@njit(cache=True)
+def _lstsq_rows(A, Yk, k, p, m, Aw, Rw, Vw, beta):
+    """Minimum-norm least squares β (p, m) of A[:k, :p] β ≈ Yk[:k, :m], like ``np.linalg.lstsq``.
+
+    Householder QR of A (a copy in ``Aw``; Yk is transformed in place), then a one-sided Jacobi
+    SVD R V = U Σ of the p × p factor R; singular values σ ≤ eps·max(k, p)·σ_max are dropped
+    (numpy's default ``rcond``), β = Σ_{σ_j kept} v_j (R v_j)ᵀ(Qᵀy)_{:p} / σ_j².
+    Needs k ≥ p. Writes only the scratch arrays and ``beta``.
+    """
+    for i in range(k):
+        for j in range(p):
+            Aw[i, j] = A[i, j]
+    # Householder QR: A = Q R, Yk ← Qᵀ Yk.
+    for j in range(p):
+        s = 0.0
+        for i in range(j, k):
+            s += Aw[i, j] * Aw[i, j]
+        if s == 0.0:
+            continue
+        nrm = np.sqrt(s)
+        a0 = Aw[j, j]
+        alpha = -nrm if a0 >= 0.0 else nrm
+        Aw[j, j] = a0 - alpha                   # v = x − α e1, stored in column j
+        vtv = 2.0 * nrm * (nrm + abs(a0))       # vᵀv
+        for c in range(j + 1, p):
+            t = 0.0
+            for i in range(j, k):
+                t += Aw[i, j] * Aw[i, c]
+            f = 2.0 * t / vtv
+            for i in range(j, k):
+                Aw[i, c] -= f * Aw[i, j]
+        for o in range(m):
+            t = 0.0
+            for i in range(j, k):
+                t += Aw[i, j] * Yk[i, o]
+            f = 2.0 * t / vtv
+            for i in range(j, k):
+                Yk[i, o] -= f * Aw[i, j]
+        Aw[j, j] = alpha
+    for r in range(p):
+        for c in range(p):
+            Rw[r, c] = Aw[r, c] if c >= r else 0.0
+            Vw[r, c] = 1.0 if r == c else 0.0
+    # One-sided Jacobi (Hestenes): rotate column pairs of R until they are orthogonal.
+    for _sweep in range(60):
+        rotated = False
+        for a in range(p - 1):
+            for b in range(a + 1, p):
+                saa = 0.0
+                sbb = 0.0
+                sab = 0.0
+                for i in range(p):
+                    saa += Rw[i, a] * Rw[i, a]
+                    sbb += Rw[i, b] * Rw[i, b]
+                    sab += Rw[i, a] * Rw[i, b]
+                if sab == 0.0 or abs(sab) <= EPS * np.sqrt(saa * sbb):
+                    continue
+                rotated = True
+                zeta = (sbb - saa) / (2.0 * sab)
+                if abs(zeta) > 1e150:
+                    t = 0.5 / zeta
+                else:
+                    t = (1.0 if zeta >= 0.0 else -1.0) / (abs(zeta) + np.sqrt(1.0 + zeta * zeta))
+                cs = 1.0 / np.sqrt(1.0 + t * t)
+                sn = cs * t
+                for i in range(p):
+                    ra = Rw[i, a]
+                    rb = Rw[i, b]
+                    Rw[i, a] = cs * ra - sn * rb
+                    Rw[i, b] = sn * ra + cs * rb
+                    va = Vw[i, a]
+                    vb = Vw[i, b]
+                    Vw[i, a] = cs * va - sn * vb
+                    Vw[i, b] = sn * va + cs * vb
+        if not rotated:
+            break
+    smax = 0.0
+    for j in range(p):
+        s2 = 0.0
+        for i in range(p):
+            s2 += Rw[i, j] * Rw[i, j]
+        smax = max(smax, np.sqrt(s2))
+    tol = EPS * max(k, p) * smax
+    for r in range(p):
+        for o in range(m):
+            beta[r, o] = 0.0
+    for j in range(p):
+        s2 = 0.0
+        for i in range(p):
+            s2 += Rw[i, j] * Rw[i, j]
+        if not np.sqrt(s2) > tol:
+            continue
+        for o in range(m):
+            t = 0.0
+            for i in range(p):
+                t += Rw[i, j] * Yk[i, o]
+            f = t / s2
+            for r in range(p):
+                beta[r, o] += f * Vw[r, j]
+
+
+@njit(cache=True)
+def _scratch(work, N, K, d, m):
+    """Views into the flat float scratch ``work`` (``_scratch_size`` long) of one row's query:
+    distances (N,), block minima, regressors A and Yk, the QR/SVD work arrays, β, q'."""
+    p = d + 1
+    kk = max(K, p)
+    o1 = N
+    o2 = o1 + (N + _BLOCK - 1) // _BLOCK
+    o3 = o2 + kk * p
+    o4 = o3 + kk * m
+    o5 = o4 + kk * p
+    o6 = o5 + p * p
+    o7 = o6 + p * p
+    o8 = o7 + p * m
+    return (work[:o1], work[o1:o2], work[o2:o3].reshape((kk, p)),
+            work[o3:o4].reshape((kk, m)), work[o4:o5].reshape((kk, p)),
+            work[o5:o6].reshape((p, p)), work[o6:o7].reshape((p, p)),
+            work[o7:o8].reshape((p, m)), work[o8:o8 + d])
+
+
+def _scratch_size(N: int, K: int, d: int, m: int) -> int:
+    p = d + 1
+    kk = max(K, p)
+    return N + (N + _BLOCK - 1) // _BLOCK + 2 * kk * p + kk * m + 2 * p * p + p * m + d
+
+
+@njit(cache=True)
+def _query_row(XT, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, nb, fit, meas, work):
+    """Query one memory (inputs XT (d, N), outputs Y (N, m), n samples) at q (d,); returns
+    (count, status).
+
+    Writes output ``out_y (m,)``, gradient ``out_grad (d, m)``, and for the ``count`` neighbours
+    their slots ``nb``, local-fit values ``fit (K, m)`` and measures ``meas``; ``work`` is
+    scratch.
+    """
+    d, N = XT.shape
+    m = Y.shape[1]
+    p = d + 1
+    dist, bmin, A, Yk, Aw, Rw, Vw, beta, qloc = _scratch(work, N, K, d, m)
+    for o in range(m):
+        out_y[o] = 0.0
+        for j in range(d):
+            out_grad[j, o] = 0.0
+    if n == 0:                                            # step 1
+        return 0, EMPTY
+    # Step 2: weighted L1 distances.
+    _distances(q, XT, n, W, wrap, dist)
+    # Step 3: the K' nearest by (distance, slot).
+    kk = _select(dist, n, min(n, K), meas, nb, bmin)
+    # Step 4: local (centred) regressors.
+    for j in range(d):
+        qloc[j] = 0.0 if wrap[j] else q[j]
+    for t in range(kk):
+        i = nb[t]
+        for j in range(d):
+            A[t, j] = _wrap(XT[j, i] - q[j]) if wrap[j] else XT[j, i]
+        A[t, d] = 1.0
+    # Step 5: robust fallback unless q is strictly inside the neighbours' bounding box.
+    if robust:
+        inside = True
+        for j in range(d):
+            lo = A[0, j]
+            hi = A[0, j]
+            for t in range(1, kk):
+                lo = min(lo, A[t, j])
+                hi = max(hi, A[t, j])
+            if not (lo < qloc[j] and qloc[j] < hi):
+                inside = False
+                break
+        if not inside:
+            i = nb[0]
+            for o in range(m):
+                out_y[o] = Y[i, o]
+                fit[0, o] = Y[i, o]
+            if misfit:
+                meas[0] = 0.0
+            return 1, FALLBACK
+    # Step 6: too few neighbours for a fit.
+    if kk < p:
+        for t in range(kk):
+            s = 0.0
+            for o in range(m):
+                fit[t, o] = 0.0
+                s += Y[nb[t], o] * Y[nb[t], o]
+            if misfit:
+                meas[t] = s
+        return kk, UNDERDETERMINED
+    for t in range(kk):
+        for o in range(m):
+            Yk[t, o] = Y[nb[t], o]
+    _lstsq_rows(A, Yk, kk, p, m, Aw, Rw, Vw, beta)
+    for o in range(m):
+        s = 0.0
+        for j in range(d):
+            s += qloc[j] * beta[j, o]
+            out_grad[j, o] = beta[j, o]
+        out_y[o] = s + beta[d, o]
+    for t in range(kk):
+        e = 0.0
+        for o in range(m):
+            s = 0.0
+            for j in range(d):
+                s += A[t, j] * beta[j, o]
+            s += beta[d, o]
+            fit[t, o] = s
+            r = Y[nb[t], o] - s
+            e += r * r
+        if misfit:
+            meas[t] = e
+    return kk, FIT
+
+
+@njit(cache=True)
+def _query_batch(XT, Y, fill, P, W, wrap, robust, misfit, K,
+                 out_y, out_grad, out_nb, out_cnt, out_fit, out_meas, out_status, work):
+    """``_query_row`` for every row b and every point s of ``P (S, B, d)``; the outputs are
+    stacked the same way (S, B, ...). A row's S queries run back to back, while its memory is
+    in cache. Queries never change the memory."""
+    for b in range(XT.shape[0]):
+        for s in range(P.shape[0]):
+            cnt, status = _query_row(XT[b], Y[b], fill[b], P[s, b], W, wrap, robust, misfit, K,
+                                     out_y[s, b], out_grad[s, b], out_nb[s, b], out_fit[s, b],
+                                     out_meas[s, b], work)
+            out_cnt[s, b] = cnt
+            out_status[s, b] = status
+
+
+@njit(cache=True)
+def _insert_row(XT, Y, score, trace, fill, b, x, y, misfit, keep, gain,
+                q_y, q_nb, q_cnt, q_fit, q_meas, lanes):
+    """Insert (x, y) into row b (spec "Insert" steps 1–5) given the query at x; returns the slot."""
+    d = XT.shape[1]
+    N = XT.shape[2]
+    m = Y.shape[2]
+    cnt = q_cnt[b]
+    for t in range(cnt):                                  # steps 1–2
+        i = q_nb[b, t]
+        for o in range(m):
+            Y[b, i, o] = q_fit[b, t, o]
+        score[b, i] = keep * score[b, i] + gain * q_meas[b, t]
+    if misfit:                                            # step 3
+        s = 0.0
+        for o in range(m):
+            r = q_y[b, o] - y[o]
+            s += r * r
+    elif cnt == 0:
+        s = 0.0
+        for j in range(d):
+            s += x[j] * x[j]
+        s = np.sqrt(s)
+    else:
+        s = 0.0
+        for t in range(cnt):
+            s += q_meas[b, t]
+        s = s / cnt
+    n = fill[b]                                           # step 4
+    if n < N:
+        slot = n
+        fill[b] = n + 1
+    else:
+        slot = _argmin(score[b], N, lanes)
+    for j in range(d):                                    # step 5
+        XT[b, j, slot] = x[j]
+    for o in range(m):
+        Y[b, slot, o] = y[o]
+    score[b, slot] = s
+    trace[b, slot] = 0.0
+    return slot
+
+
+@njit(cache=True)
+def _insert_batch(XT, Y, score, trace, fill, last, x, y, active, misfit, keep, gain,
+                  q_y, q_nb, q_cnt, q_fit, q_meas, slots):
+    """Spec "Insert (x, y)" for every active row, given the query at x."""
+    lanes = np.empty(_BLOCK)
+    for b in range(XT.shape[0]):
+        if not active[b]:
+            slots[b] = -1
+            continue
+        slot = _insert_row(XT, Y, score, trace, fill, b, x[b], y[b], misfit, keep, gain,
+                           q_y, q_nb, q_cnt, q_fit, q_meas, lanes)
+        last[b] = slot
+        slots[b] = slot
+
+
+@njit(cache=True)
+def _update_batch(XT, Y, score, trace, fill, last, err, x, y, active, misfit, keep, gain,
+                  trace_decay, alpha, low, high, q_y, q_nb, q_cnt, q_fit, q_meas, slots):
+    """Spec "Update (err, x, y)" steps 1–4 for every active row, given the query at x."""
+    m = Y.shape[2]
+    lanes = np.empty(_BLOCK)
+    for b in range(XT.shape[0]):
+        if not active[b]:
+            slots[b] = -1
+            continue
+        n = fill[b]
+        for i in range(n):                                # step 1
+            trace[b, i] *= trace_decay
+        prev = last[b]
+        for t in range(q_cnt[b]):                         # step 2
+            i = q_nb[b, t]
+            if i != prev:
+                trace[b, i] = 1.0
+        slot = _insert_row(XT, Y, score, trace, fill, b, x[b], y[b], misfit, keep, gain,
+                           q_y, q_nb, q_cnt, q_fit, q_meas, lanes)  # step 3
+        last[b] = slot
+        slots[b] = slot
+        trace[b, slot] = 1.0
+        n = fill[b]
+        for o in range(m):                                # step 4
+            eo = err[b, o]
+            lo = low[o]
+            hi = high[o]
+            for i in range(n):
+                v = Y[b, i, o] + (trace[b, i] * eo) * alpha
+                Y[b, i, o] = min(max(v, lo), hi)
+
+
+# --------------------------------------------------------------------------------------------
+# Python interface
+# --------------------------------------------------------------------------------------------
+
+class LLRQueries:
+    """The results of S batched queries of one LLR, stacked (S, B, ...); ``block[s]`` is the
+    :class:`LLRQuery` of point s (its arrays are views). ``LLR.query_many`` fills a block in
+    one pass over the rows."""
+
+    def __init__(self, size: int, batch: int, in_dim: int, out_dim: int,
+                 neighbours: int) -> None:
+        k = max(neighbours, 1)
+        S, B = size, batch
+        self.points = np.zeros((S, B, in_dim))
+        self.output = np.zeros((S, B, out_dim))
+        self.gradient = np.zeros((S, B, in_dim, out_dim))
+        self.neighbours = np.zeros((S, B, k), dtype=np.int64)
+        self.count = np.zeros((S, B), dtype=np.int64)
+        self.fitted = np.zeros((S, B, k, out_dim))
+        self.measure = np.zeros((S, B, k))
+        self.status = np.zeros((S, B), dtype=np.int64)
+        self.items = [LLRQuery(batch, in_dim, out_dim, neighbours, _block=(self, s))
+                      for s in range(S)]
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, s: int) -> LLRQuery:
+        return self.items[s]
+
+
+class LLRQuery:
+    """The result of a batched query; reusable as an output buffer (``LLR.query(q, out=...)``).
+
+    ``output (B, m)``; ``gradient (B, d, m)`` (∂ŷ_o/∂x_j at the query); for the
+    ``count[b]`` neighbours of row b: ``neighbours (B, K)`` slots (nearest first), ``fitted
+    (B, K, m)`` local-fit values, ``measure (B, K)`` redundancy measures; ``status (B,)`` one of
+    EMPTY, UNDERDETERMINED, FALLBACK, FIT; ``points (B, d)`` the query points. Entries beyond
+    ``count[b]`` are undefined.
+    """
+
+    _FIELDS = ("points", "output", "gradient", "neighbours", "count", "fitted", "measure",
+               "status")
+
+    def __init__(self, batch: int, in_dim: int, out_dim: int, neighbours: int,
+                 _block: tuple[LLRQueries, int] | None = None) -> None:
+        if _block is None:
+            _block = (LLRQueries(1, batch, in_dim, out_dim, neighbours), 0)
+        self.block, self.index = _block
+        for name in self._FIELDS:
+            setattr(self, name, getattr(self.block, name)[self.index])
+        self.owner: LLR | None = None
+        self.version = -1
+
+
+@dataclass(frozen=True)
+class LLRSpec:
+    """The fixed parameters of one approximator (a row of the spec's parameter table)."""
+
+    in_dim: int
+    out_dim: int
+    capacity: int
+    """N, the memory size."""
+    neighbours: int
+    """K, the neighbourhood size."""
+    weights: tuple[float, ...]
+    """W, the distance weights (one per input)."""
+    wrap: tuple[bool, ...] = ()
+    """Which inputs are angles (wrapped differences, centred fit); default none."""
+    robust: bool = False
+    """The robust fallback of query step 5."""
+    score: Literal["distance", "misfit"] = "distance"
+    """Redundancy measure: neighbour distance (actor, critic) or squared misfit (model)."""
+    low: tuple[float, ...] = ()
+    """Output lower bounds for update step 4; default −inf."""
+    high: tuple[float, ...] = ()
+    """Output upper bounds for update step 4; default +inf."""
+    alpha: float = 0.0
+    """Learning rate α of update step 4."""
+    trace_decay: float = 0.0
+    """γλ, the trace decay of update step 1."""
+    score_decay: float = 0.95
+    """c in m_i ← c m_i + (1 − c) s_i (insert step 2)."""
+
+    def __post_init__(self) -> None:
+        if self.in_dim < 1 or self.out_dim < 1:
+            raise ValueError("LLR needs in_dim >= 1 and out_dim >= 1")
+        if self.capacity < 1 or self.neighbours < 1:
+            raise ValueError("LLR needs capacity >= 1 and neighbours >= 1")
+        if len(self.weights) != self.in_dim:
+            raise ValueError(f"LLR weights has {len(self.weights)} entries for {self.in_dim} "
+                             "inputs")
+        if self.wrap and len(self.wrap) != self.in_dim:
+            raise ValueError(f"LLR wrap has {len(self.wrap)} entries for {self.in_dim} inputs")
+        for name in ("low", "high"):
+            if getattr(self, name) and len(getattr(self, name)) != self.out_dim:
+                raise ValueError(f"LLR {name} has {len(getattr(self, name))} entries for "
+                                 f"{self.out_dim} outputs")
+        if self.score not in ("distance", "misfit"):
+            raise ValueError(f"LLR score must be 'distance' or 'misfit', got {self.score!r}")
+
+
+class LLR:
+    """B local-linear-regression memories of one shape, stepped together (see module doc)."""
+
+    def __init__(self, spec: LLRSpec, batch: int) -> None:
+        self.spec = spec
+        self.batch = batch
+        B, N, d, m, K = batch, spec.capacity, spec.in_dim, spec.out_dim, spec.neighbours
+        self.XT = np.zeros((B, d, N))
+        """The inputs column by column (the kernels' layout)."""
+        self.X = self.XT.transpose(0, 2, 1)
+        """The inputs (B, N, d): a view of ``XT``."""
+        self.Y = np.zeros((B, N, m))
+        self.score = np.zeros((B, N))
+        self.trace = np.zeros((B, N))
+        self.fill = np.zeros(B, dtype=np.int64)
+        self.last = np.full(B, -1, dtype=np.int64)
+        self._W = np.ascontiguousarray(spec.weights, dtype=np.float64)
+        self._wrap = np.array(spec.wrap or (False,) * d, dtype=np.bool_)
+        self._low = np.array(spec.low or (-np.inf,) * m, dtype=np.float64)
+        self._high = np.array(spec.high or (np.inf,) * m, dtype=np.float64)
+        self._robust = bool(spec.robust)
+        self._misfit = spec.score == "misfit"
+        self._keep = float(spec.score_decay)
+        self._gain = 1.0 - float(spec.score_decay)
+        # Scratch shared by the rows of one call (each row overwrites what it reads).
+        self._work = np.zeros(_scratch_size(N, K, d, m))
+        self._all = np.ones(B, dtype=np.bool_)
+        self._own_query = LLRQuery(B, d, m, K)
+        self.version = 0
+        """Bumped on every change of the memory; a query remembers the version it saw."""
+
+    # -- queries --------------------------------------------------------------------------
+
+    def query(self, points: np.ndarray, out: LLRQuery | None = None) -> LLRQuery:
+        """Query every row b at ``points[b]`` (B, d) (spec query steps 1–6)."""
+        if out is None or len(out.block) != 1:
+            out = LLRQuery(self.batch, self.spec.in_dim, self.spec.out_dim,
+                           self.spec.neighbours)
+        return self.query_many([points], out.block)[0]
+
+    def query_many(self, points: list[np.ndarray], out: LLRQueries | None = None
+                   ) -> LLRQueries:
+        """Query every row at each of the S point sets ``points[s]`` (B, d), in one pass over
+        the rows (row b's memory is read once for all S); the same results as S ``query``
+        calls."""
+        if out is None or len(out) != len(points):
+            out = LLRQueries(len(points), self.batch, self.spec.in_dim, self.spec.out_dim,
+                             self.spec.neighbours)
+        for s, p in enumerate(points):
+            np.copyto(out.points[s], p)
+        _query_batch(self.XT, self.Y, self.fill, out.points, self._W, self._wrap, self._robust,
+                     self._misfit, self.spec.neighbours, out.output, out.gradient,
+                     out.neighbours, out.count, out.fitted, out.measure, out.status,
+                     self._work)
+        for item in out.items:
+            item.owner = self
+            item.version = self.version
+        return out
+
+    def _query_at(self, x: np.ndarray, query: LLRQuery | None) -> LLRQuery:
+        """``query`` if it is the query at x on the current memory, else a fresh one."""
+        if (query is not None and query.owner is self and query.version == self.version
+                and np.array_equal(query.points, x, equal_nan=True)):
+            return query
+        return self.query(x, out=self._own_query)
+
+    # -- learning -------------------------------------------------------------------------
+
+    def _active(self, active: np.ndarray | None) -> np.ndarray:
+        if active is None:
+            return self._all
+        return np.ascontiguousarray(active, dtype=np.bool_)
+
+    def insert(self, x: np.ndarray, y: np.ndarray, active: np.ndarray | None = None,
+               query: LLRQuery | None = None) -> np.ndarray:
+        """Insert (x[b], y[b]) into every active row (spec insert steps 1–5); returns the
+        slots (−1 for inactive rows)."""
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        y = np.ascontiguousarray(y, dtype=np.float64)
+        q = self._query_at(x, query)
+        slots = np.empty(self.batch, dtype=np.int64)
+        _insert_batch(self.XT, self.Y, self.score, self.trace, self.fill, self.last, x, y,
+                      self._active(active), self._misfit, self._keep, self._gain,
+                      q.output, q.neighbours, q.count, q.fitted, q.measure, slots)
+        self.version += 1
+        return slots
+
+    def update(self, err: np.ndarray, x: np.ndarray, y: np.ndarray,
+               active: np.ndarray | None = None, query: LLRQuery | None = None) -> np.ndarray:
+        """Spec update steps 1–4 with error ``err (B, m)`` at x (B, d), inserting y (B, m);
+        returns the inserted slots (−1 for inactive rows)."""
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        y = np.ascontiguousarray(y, dtype=np.float64)
+        err = np.ascontiguousarray(err, dtype=np.float64)
+        q = self._query_at(x, query)
+        slots = np.empty(self.batch, dtype=np.int64)
+        _update_batch(self.XT, self.Y, self.score, self.trace, self.fill, self.last, err, x, y,
+                      self._active(active), self._misfit, self._keep, self._gain,
+                      float(self.spec.trace_decay), float(self.spec.alpha), self._low,
+                      self._high, q.output, q.neighbours, q.count, q.fitted, q.measure, slots)
+        self.version += 1
+        return slots
+
+    def reset_traces(self, active: np.ndarray | None = None) -> None:
+        """Zero the eligibility traces (start of a trial) of the active rows."""
+        if active is None:
+            self.trace[:] = 0.0
+        else:
+            self.trace[np.asarray(active, dtype=bool)] = 0.0
+        self.version += 1
+
+    def reset(self, active: np.ndarray | None = None) -> None:
+        """Empty the memories of the active rows (all by default)."""
+        rows = slice(None) if active is None else np.asarray(active, dtype=bool)
+        for a in (self.XT, self.Y, self.score, self.trace):
+            a[rows] = 0.0
+        self.fill[rows] = 0
+        self.last[rows] = -1
+        self.version += 1

@@ -1,0 +1,352 @@
+"""``unicycle``: a TurtleBot3-like continuing navigation task (no ROS needed).
+
+The robot is a unicycle ``ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω`` in the 4 × 4 m arena of the ROBOTIS
+TurtleBot3 machine-learning example (walls at ±2 m; optionally the four cylinders of its
+"stage 2" at (±0.6, ±0.6)). The action is the angular velocity ω ∈ [−1.5, 1.5] rad/s with the
+linear speed fixed at 0.15 m/s (as in that example), or (ω, v) with v ∈ [0, 0.22] m/s.
+
+State, one row per experiment, float64 ``(B, 6)``::
+
+    x, y [m], theta [rad] (wrapped to (−π, π]), goal_x, goal_y [m], goal_d0 [m]
+
+``goal_d0`` is the distance to the goal when it was spawned (or when the robot was last put back
+at the start pose): the ROBOTIS reward divides by it.
+
+One step (dt = 0.1 s) holds (v, ω) constant and integrates the unicycle exactly::
+
+    h = ω dt / 2,   θ' = θ + ω dt,
+    x' = x + v dt sinc(h) cos(θ + h),   y' = y + v dt sinc(h) sin(θ + h)
+
+(the closed form x' = x + (v/ω)(sin(θ + ω dt) − sin θ), written so that ω → 0 is exact too).
+Then, on the new pose:
+
+- collision: closer than ``collision_distance`` (0.13 m) to a wall or an obstacle's surface; the
+  robot is put back at the start pose (the goal stays, ``goal_d0`` is re-measured);
+- goal: otherwise, within ``goal_radius`` (0.2 m) of the goal. The task is continuing: the next
+  goal is drawn from the experiment's own generator (role PLANT_EVENTS, see :meth:`bind_rngs`),
+  uniformly among the points of a 0.1 m grid on [−1.2, 1.2]² that are at least
+  ``goal_min_distance`` from the robot and from the start pose (never within reach) and whose
+  ``goal_radius`` disk keeps ``collision_distance`` from every obstacle (never inside one).
+
+:meth:`step_events` returns the next state and the events ``goal`` and ``collision`` (0/1 per
+row). :meth:`step` is its pure, RNG-free part (the contract's ``step``): the same next state on
+every row without a goal event; on a goal row the pose is the same but the goal is left where it
+was (only :meth:`step_events` draws a new one).
+
+Observations (:meth:`observe`): the distance and the bearing (robot frame, (−π, π]) to the goal;
+with obstacles also the minimum range in each of ``laser_sectors`` equal sectors of a simulated
+360° laser scan of ``laser_rays`` rays (walls and cylinders, clipped at ``laser_max_range``;
+sector 0 is centred straight ahead, sectors go counter-clockwise).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numba
+import numpy as np
+
+from bench.errors import ConfigError, ContractError
+from bench.types import ArraySpec
+
+STAGE2_OBSTACLES = ((0.6, 0.6), (-0.6, 0.6), (-0.6, -0.6), (0.6, -0.6))
+
+
+@dataclass(frozen=True)
+class UnicycleConfig:
+    dt: float = 0.1
+    """Sampling period [s]."""
+    control: Literal["omega", "omega_v"] = "omega"
+    """Actions: ω only (v fixed at ``v``, the ROBOTIS example) or (ω, v)."""
+    omega_max: float = 1.5
+    """|ω| bound [rad/s] (the ROBOTIS example's max_angular_vel)."""
+    v: float = 0.15
+    """Fixed linear speed [m/s] when control = "omega" (the ROBOTIS example)."""
+    v_max: float = 0.22
+    """Upper bound of v [m/s] when control = "omega_v" (TurtleBot3 burger)."""
+    arena: float = 4.0
+    """Side of the square arena [m]; walls at ±arena/2."""
+    obstacles: bool = False
+    """The four cylinders of ROBOTIS stage 2 at (±0.6, ±0.6), and the laser observations."""
+    obstacle_radius: float = 0.15
+    """Cylinder radius [m]."""
+    collision_distance: float = 0.13
+    """Collision when closer than this to a wall or an obstacle's surface [m]."""
+    goal_radius: float = 0.2
+    """Goal reached within this distance [m]."""
+    goal_range: float = 1.2
+    """Goals lie on a grid in [−goal_range, goal_range]² [m]."""
+    goal_grid: float = 0.1
+    """Spacing of the goal grid [m]."""
+    goal_min_distance: float = 0.4
+    """A new goal is at least this far from the robot and from the start pose [m]."""
+    start: tuple[float, ...] = (0.0, 0.0, 0.0)
+    """Start pose (x, y, θ): the initial pose and where a collision puts the robot back."""
+    laser_sectors: int = 4
+    """Sectors of the laser scan (observed with obstacles only)."""
+    laser_rays: int = 24
+    """Rays of the 360° scan (the ROBOTIS example keeps 24 of the LDS's 360)."""
+    laser_max_range: float = 3.5
+    """Range of the laser [m] (LDS-01)."""
+
+    def __post_init__(self) -> None:
+        def bad(problem: str, fix: str) -> None:
+            raise ConfigError(f"plant unicycle: {problem}", fix)
+
+        for name in ("dt", "omega_max", "arena", "goal_radius", "goal_grid", "v_max",
+                     "laser_max_range"):
+            if getattr(self, name) <= 0:
+                bad(f"{name} must be > 0, got {getattr(self, name)}", f"set a positive {name}")
+        if self.v < 0 or self.collision_distance < 0 or self.obstacle_radius < 0:
+            bad("v, collision_distance and obstacle_radius must be >= 0", "use >= 0")
+        if self.goal_min_distance <= self.goal_radius:
+            bad("goal_min_distance must exceed goal_radius (a new goal must not be reached "
+                "at once)", f"set goal_min_distance > {self.goal_radius}")
+        half = self.arena / 2
+        if self.goal_range + self.goal_radius + self.collision_distance >= half:
+            bad("goals must be reachable without touching a wall", "shrink goal_range")
+        if len(self.start) != 3:
+            bad(f"start must be (x, y, theta), got {self.start}", "give three numbers")
+        sx, sy, _ = self.start
+        if max(abs(sx), abs(sy)) >= half - self.collision_distance:
+            bad(f"start pose {self.start} collides with a wall", "move it inside the arena")
+        if self.obstacles:
+            for ox, oy in STAGE2_OBSTACLES:
+                if math.hypot(sx - ox, sy - oy) < self.obstacle_radius + self.collision_distance:
+                    bad(f"start pose {self.start} collides with an obstacle", "move it")
+        if self.laser_sectors < 1 or self.laser_rays < self.laser_sectors or \
+                self.laser_rays % self.laser_sectors:
+            bad("laser_rays must be a positive multiple of laser_sectors", "e.g. 24 and 4")
+
+
+class Unicycle:
+    """Batched TurtleBot3-like navigation plant (see the module docstring)."""
+
+    Config = UnicycleConfig
+    VERSION = "1"
+    event_names = ("goal", "collision")
+
+    def __init__(self, config: UnicycleConfig) -> None:
+        c = self.config = config
+        self.dt = float(c.dt)
+        half = c.arena / 2
+        self._half = half
+        g = c.goal_range
+        d_max = math.sqrt(2.0) * (half - c.collision_distance + g)
+        self.state_spec = ArraySpec(
+            names=("x", "y", "theta", "goal_x", "goal_y", "goal_d0"),
+            units=("m", "m", "rad", "m", "m", "m"),
+            low=(-half, -half, -np.pi, -g, -g, 0.0), high=(half, half, np.pi, g, g, d_max),
+            wrap=(False, False, True, False, False, False))
+        if c.control == "omega":
+            self.action_spec = ArraySpec(names=("omega",), units=("rad/s",),
+                                         low=(-c.omega_max,), high=(c.omega_max,))
+        else:
+            self.action_spec = ArraySpec(names=("omega", "v"), units=("rad/s", "m/s"),
+                                         low=(-c.omega_max, 0.0), high=(c.omega_max, c.v_max))
+        names, units, low, high, wrap = ["distance", "bearing"], ["m", "rad"], [0.0, -np.pi], \
+            [d_max, np.pi], [False, True]
+        self._obstacles = np.asarray(STAGE2_OBSTACLES if c.obstacles else (),
+                                     dtype=np.float64).reshape(-1, 2)
+        self._sectors = c.laser_sectors if c.obstacles else 0
+        for k in range(self._sectors):
+            names.append(f"laser_{k}")
+            units.append("m")
+            low.append(0.0)
+            high.append(c.laser_max_range)
+            wrap.append(False)
+        self.observation_spec = ArraySpec(names=tuple(names), units=tuple(units),
+                                          low=tuple(low), high=tuple(high), wrap=tuple(wrap))
+        n_grid = int(round(2 * g / c.goal_grid)) + 1
+        self._grid = -g + c.goal_grid * np.arange(n_grid)
+        self._start = np.asarray(c.start, dtype=np.float64)
+        # Goal-grid points clear of the obstacles (the start-pose rule is in _valid).
+        gx, gy = np.meshgrid(self._grid, self._grid, indexing="ij")
+        clear = np.ones(gx.shape, dtype=bool)
+        reach = c.obstacle_radius + c.collision_distance + c.goal_radius
+        for ox, oy in self._obstacles:
+            clear &= np.hypot(gx - ox, gy - oy) >= reach
+        clear &= np.hypot(gx - c.start[0], gy - c.start[1]) >= c.goal_min_distance
+        if clear.sum() < 2:
+            raise ConfigError("plant unicycle: almost no goal-grid point is clear of the "
+                              "obstacles and the start pose", "enlarge goal_range")
+        self._clear = clear
+        self._rngs: list[np.random.Generator] | None = None
+        self._params = np.array([self.dt, c.omega_max, c.v, c.v_max, half, c.collision_distance,
+                                 c.goal_radius, c.obstacle_radius, *c.start], dtype=np.float64)
+
+    # ------------------------------------------------------------------ goals
+
+    def bind_rngs(self, rngs: Sequence[np.random.Generator]) -> None:
+        """Per-experiment generators for the goals drawn during a run; row i uses rngs[i]."""
+        self._rngs = list(rngs)
+
+    def _draw_goal(self, rng: np.random.Generator, px: float, py: float) -> tuple[float, float]:
+        """A goal-grid point clear of the obstacles, the start pose and the robot at (px, py)."""
+        n = self._grid.size
+        for _ in range(100000):
+            i, j = rng.integers(0, n, size=2)
+            gx, gy = self._grid[i], self._grid[j]
+            if self._clear[i, j] and math.hypot(gx - px, gy - py) >= self.config.goal_min_distance:
+                return float(gx), float(gy)
+        raise ContractError("plant unicycle: no free goal position found",
+                            "check goal_range and goal_min_distance")  # pragma: no cover
+
+    def initial_state(self, rngs: Sequence[np.random.Generator]) -> np.ndarray:
+        """The start pose and a first goal drawn from ``rngs[i]`` (role PLANT_INIT)."""
+        x0 = np.empty((len(rngs), 6))
+        sx, sy, st = self._start
+        for i, rng in enumerate(rngs):
+            gx, gy = self._draw_goal(rng, sx, sy)
+            x0[i] = (sx, sy, st, gx, gy, math.hypot(gx - sx, gy - sy))
+        return x0
+
+    # ------------------------------------------------------------------ dynamics
+
+    def _move(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        u = np.ascontiguousarray(u, dtype=np.float64)
+        if x.ndim != 2 or x.shape[1] != 6 or u.ndim != 2 or u.shape[0] != x.shape[0] or \
+                u.shape[1] != self.action_spec.size:
+            raise ContractError(f"plant unicycle: x {x.shape}, u {u.shape}",
+                                f"pass x (B, 6) and u (B, {self.action_spec.size})")
+        out = np.empty_like(x)
+        goal = np.empty(x.shape[0])
+        collision = np.empty(x.shape[0])
+        _step_rows(x, u, out, goal, collision, self._params, self._obstacles)
+        return out, goal, collision
+
+    def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The next state without drawing goals: pure and RNG-free (see the module docstring)."""
+        return self._move(x, u)[0]
+
+    def step_events(self, x: np.ndarray,
+                    u: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """The next state (a reached goal respawned from rngs[i]) and the events of the step."""
+        out, goal, collision = self._move(x, u)
+        hits = np.flatnonzero(goal)
+        if hits.size:
+            if self._rngs is None or len(self._rngs) != x.shape[0]:
+                raise ContractError("plant unicycle: step_events needs one generator per row",
+                                    "call bind_rngs(rngs) with len(rngs) == B first")
+            for i in hits:
+                px, py = out[i, 0], out[i, 1]
+                gx, gy = self._draw_goal(self._rngs[i], px, py)
+                out[i, 3], out[i, 4], out[i, 5] = gx, gy, math.hypot(gx - px, gy - py)
+        return out, {"goal": goal, "collision": collision}
+
+    # ------------------------------------------------------------------ observations
+
+    def observe(self, x: np.ndarray) -> np.ndarray:
+        """(distance, bearing) to the goal, plus the laser sectors' minimum ranges."""
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        out = np.empty((x.shape[0], self.observation_spec.size))
+        _observe_rows(x, out, self._half, self._obstacles, self.config.obstacle_radius,
+                      self._sectors, self.config.laser_rays, self.config.laser_max_range)
+        return out
+
+    def distance_bearing(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distance and bearing (robot frame, (−π, π]) to the goal, each (B,)."""
+        return distance_bearing(x)
+
+
+def distance_bearing(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distance and bearing (robot frame, wrapped to (−π, π]) to the goal of unicycle states."""
+    dx = x[:, 3] - x[:, 0]
+    dy = x[:, 4] - x[:, 1]
+    bearing = np.arctan2(dy, dx) - x[:, 2]
+    return np.hypot(dx, dy), np.pi - np.mod(np.pi - bearing, 2.0 * np.pi)
+
+
+@numba.njit(cache=True)
+def _wrap(a):  # pragma: no cover - jit
+    return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+
+
+@numba.njit(cache=True)
+def _step_rows(x, u, out, goal, collision, p, obstacles):  # pragma: no cover - jit
+    dt, w_max, v_fixed, v_max, half, coll_d, goal_r, obs_r = p[0], p[1], p[2], p[3], p[4], \
+        p[5], p[6], p[7]
+    sx, sy, st = p[8], p[9], p[10]
+    two = u.shape[1] == 2
+    for i in range(x.shape[0]):
+        w = min(max(u[i, 0], -w_max), w_max)
+        v = min(max(u[i, 1], 0.0), v_max) if two else v_fixed
+        th = x[i, 2]
+        h = 0.5 * w * dt
+        if abs(h) < 1e-4:
+            sinc = 1.0 - h * h / 6.0 + h * h * h * h / 120.0
+        else:
+            sinc = math.sin(h) / h
+        chord = v * dt * sinc
+        nx = x[i, 0] + chord * math.cos(th + h)
+        ny = x[i, 1] + chord * math.sin(th + h)
+        nth = _wrap(th + w * dt)
+        gx, gy, d0 = x[i, 3], x[i, 4], x[i, 5]
+        hit = half - abs(nx) < coll_d or half - abs(ny) < coll_d
+        for k in range(obstacles.shape[0]):
+            if math.hypot(nx - obstacles[k, 0], ny - obstacles[k, 1]) - obs_r < coll_d:
+                hit = True
+        reached = False
+        if hit:
+            nx, ny, nth = sx, sy, st
+            d0 = math.hypot(gx - sx, gy - sy)
+        elif math.hypot(gx - nx, gy - ny) < goal_r:
+            reached = True
+        out[i, 0] = nx
+        out[i, 1] = ny
+        out[i, 2] = nth
+        out[i, 3] = gx
+        out[i, 4] = gy
+        out[i, 5] = d0
+        goal[i] = 1.0 if reached else 0.0
+        collision[i] = 1.0 if hit else 0.0
+
+
+@numba.njit(cache=True)
+def _ray(px, py, c, s, half, obstacles, obs_r, max_range):  # pragma: no cover - jit
+    """Distance along the unit ray (c, s) from (px, py) to the first wall or cylinder."""
+    best = max_range
+    if c > 1e-12:
+        best = min(best, (half - px) / c)
+    elif c < -1e-12:
+        best = min(best, (-half - px) / c)
+    if s > 1e-12:
+        best = min(best, (half - py) / s)
+    elif s < -1e-12:
+        best = min(best, (-half - py) / s)
+    for k in range(obstacles.shape[0]):
+        ox = px - obstacles[k, 0]
+        oy = py - obstacles[k, 1]
+        b = ox * c + oy * s
+        disc = b * b - (ox * ox + oy * oy - obs_r * obs_r)
+        if disc >= 0.0:
+            t = -b - math.sqrt(disc)
+            if t < 0.0:
+                t = -b + math.sqrt(disc)  # inside the cylinder: the exit (never in a run)
+            if 0.0 <= t < best:
+                best = t
+    return max(best, 0.0)
+
+
+@numba.njit(cache=True)
+def _observe_rows(x, out, half, obstacles, obs_r, sectors, rays, max_range):  # pragma: no cover
+    per = rays // sectors if sectors > 0 else 1
+    for i in range(x.shape[0]):
+        dx = x[i, 3] - x[i, 0]
+        dy = x[i, 4] - x[i, 1]
+        out[i, 0] = math.hypot(dx, dy)
+        out[i, 1] = _wrap(math.atan2(dy, dx) - x[i, 2])
+        for k in range(sectors):
+            out[i, 2 + k] = max_range
+        for r in range(rays if sectors > 0 else 0):
+            # Ray r points at θ + 2π r / rays; sector k spans rays centred on 2π k / sectors.
+            a = x[i, 2] + 2.0 * np.pi * r / rays
+            d = _ray(x[i, 0], x[i, 1], math.cos(a), math.sin(a), half, obstacles, obs_r,
+                     max_range)
+            k = ((r + per // 2) // per) % sectors
+            if d < out[i, 2 + k]:
+                out[i, 2 + k] = d

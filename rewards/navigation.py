@@ -1,0 +1,236 @@
+"""Rewards of the navigation task (plant ``unicycle``): ``sparse``, ``shaped``, ``robotis``.
+
+They read the plant's state columns (x, y, theta, goal_x, goal_y, goal_d0) and its events
+``goal`` and ``collision`` (0/1 per row), which every step of the plant reports.
+
+- ``sparse``:  r = +1 on reaching a goal, −1 on a collision, 0 otherwise.
+- ``shaped``:  sparse + γ Φ(s') − Φ(s), potential-based shaping (Ng, Harada & Russell 1999)
+  with Φ(s) = −k_d · distance(s) − k_ψ · |bearing(s)| / π. γ = 1 (default) is the average-reward
+  form (no γ appears: the shaping telescopes); γ < 1 is the form that leaves the optimal policy
+  of a γ-discounted learner unchanged.
+
+  **At a goal** the plant respawns the goal within the step, so s' holds the *new* goal and
+  Φ(s') is measured to it (likewise after a collision s' is the start pose). Φ is a function of
+  the whole state s = (pose, goal), so the shaping terms telescope over any trajectory:
+  Σ_k [Φ(s_{k+1}) − Φ(s_k)] = Φ(s_T) − Φ(s_0) exactly, respawns included. The price is a drop of
+  Φ at every goal (the new goal is far), which cancels the progress credited on the way: shaping
+  changes no policy's average reward, only how soon the learner sees the way to the goal.
+- ``robotis``: the reward of the ROBOTIS TurtleBot3 machine-learning example (ROS 1 package
+  ``turtlebot3_machine_learning``, ``turtlebot3_dqn/src/turtlebot3_dqn/environment_stage_*.py``,
+  ``Env.setReward``), a heading × distance product::
+
+      angle   = −π/4 + heading + (π/8) a + π/2
+      yaw     = 1 − 4 |0.5 − frac(0.25 + ((0.5 angle) mod 2π) / π)|    (a triangle wave, [−1, 1])
+      r       = round(5 yaw, 2) · 2^(distance / goal_distance)
+      r       = +200 on reaching the goal, −200 on a collision (replacing the product)
+
+  with ``heading`` and ``distance`` those of the new state s', ``goal_distance`` the distance at
+  which the goal was spawned (state column goal_d0) and ``a`` the action index of its 5 discrete
+  actions ω_a = (2 − a) · ω_max / 2. For our continuous ω we use the continuous index
+  a = 2 − 2ω/ω_max (equal at the 5 discrete actions); the yaw term is then
+  1 − 2|wrap(heading − (π/4) ω/ω_max)|/π: largest when the turn rate matches the bearing.
+  ``scale`` multiplies the whole reward: 1/200 by default, so that a goal is worth +1 as in
+  ``sparse`` (and the learners' step sizes fit all three rewards); 1 gives the original numbers.
+  goal_distance is floored at goal_radius (0.2 m) for states no run produces.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from bench.errors import ConfigError, ContractError
+from bench.types import ArraySpec
+
+STATE_NAMES = ("x", "y", "theta", "goal_x", "goal_y", "goal_d0")
+EVENTS = ("goal", "collision")
+
+
+def _distance_bearing(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distance and bearing (robot frame, (−π, π]) to the goal, each (B,)."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    d = np.empty(x.shape[0])
+    b = np.empty(x.shape[0])
+    _distance_bearing_rows(x, d, b)
+    return d, b
+
+
+@numba.njit(cache=True)
+def _distance_bearing_rows(x, d, b):  # pragma: no cover - jit
+    for i in range(x.shape[0]):
+        dx = x[i, 3] - x[i, 0]
+        dy = x[i, 4] - x[i, 1]
+        d[i] = math.hypot(dx, dy)
+        b[i] = np.pi - np.mod(np.pi - (math.atan2(dy, dx) - x[i, 2]), 2.0 * np.pi)
+
+
+class _NavReward:
+    """Common part: the state layout check, the events and the sum of the parts."""
+
+    TEST_PLANT = "unicycle"
+    """The plant the contract checker drives this reward with (it needs a navigation state)."""
+    VERSION = "1"
+    name = "?"
+
+    def __init__(self, config, state_spec: ArraySpec, action_spec: ArraySpec) -> None:
+        if tuple(state_spec.names[:6]) != STATE_NAMES:
+            raise ConfigError(f"reward {self.name} needs a navigation plant whose state starts "
+                              f"with {', '.join(STATE_NAMES)}; got {', '.join(state_spec.names)}",
+                              'use plant "unicycle"')
+        self.config = config
+        self._omega_max = float(action_spec.high[0])
+
+    def _events(self, events: dict[str, np.ndarray] | None, batch: int) -> tuple[np.ndarray, ...]:
+        if not events or any(name not in events for name in EVENTS):
+            raise ContractError(f"reward {self.name} needs the plant's events 'goal' and "
+                                "'collision'", "call it with the events of plant.step_events")
+        out = []
+        for name in EVENTS:
+            e = np.asarray(events[name], dtype=np.float64)
+            if e.shape != (batch,):
+                raise ContractError(f"reward {self.name}: event {name} has shape {e.shape}",
+                                    f"give ({batch},) arrays")
+            out.append(e)
+        return tuple(out)
+
+    def parts(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray,
+              goal: np.ndarray, collision: np.ndarray) -> dict[str, np.ndarray]:
+        raise NotImplementedError
+
+    def terms(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray,
+              events: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+        """The additive parts of the reward (e.g. goal, collision, shaping), each (B,); they
+        sum to the reward."""
+        goal, collision = self._events(events, x.shape[0])
+        return self.parts(x, u, x_next, goal, collision)
+
+    def components(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray,
+                   events: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+        """None stored per step (an empty dict): see :meth:`terms` for the parts.
+
+        The runner allocates a (B, trials, steps) array for every component at every step
+        (``dict.setdefault`` with an eager ``np.full``), which costs more than the whole step
+        for the long continuing runs of this task; the parts are recoverable from the stored
+        reward and events (``goal`` and ``collision`` are events, the rest is the remainder).
+        """
+        return {}
+
+    def __call__(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray,
+                 events: dict[str, np.ndarray] | None = None) -> np.ndarray:
+        parts = self.terms(x, u, x_next, events)
+        total = np.zeros(x.shape[0])
+        for v in parts.values():
+            total = total + v
+        return total
+
+    def action_gradient(self, u: np.ndarray) -> np.ndarray:
+        """Not defined for event rewards: zero (no model-based learner uses them)."""
+        return np.zeros_like(u)
+
+
+@dataclass(frozen=True)
+class SparseConfig:
+    goal_reward: float = 1.0
+    """Reward on reaching a goal."""
+    collision_reward: float = -1.0
+    """Reward on a collision."""
+
+
+class Sparse(_NavReward):
+    """r = goal_reward · goal + collision_reward · collision."""
+
+    Config = SparseConfig
+    name = "sparse"
+
+    def parts(self, x, u, x_next, goal, collision):
+        c = self.config
+        return {"goal": c.goal_reward * goal, "collision": c.collision_reward * collision}
+
+
+@dataclass(frozen=True)
+class ShapedConfig:
+    goal_reward: float = 1.0
+    """Reward on reaching a goal."""
+    collision_reward: float = -1.0
+    """Reward on a collision."""
+    k_d: float = 1.0
+    """Weight of the distance in Φ [1/m]."""
+    k_psi: float = 0.5
+    """Weight of |bearing| / π in Φ."""
+    gamma: float = 1.0
+    """Discount of the shaping term γ Φ(s') − Φ(s); 1 = the average-reward form."""
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.gamma <= 1.0:
+            raise ConfigError(f"reward shaped: gamma must be in (0, 1], got {self.gamma}",
+                              "use 1 for average-reward learners, the learner's γ otherwise")
+        if self.k_d < 0 or self.k_psi < 0:
+            raise ConfigError("reward shaped: k_d and k_psi must be >= 0", "use >= 0")
+
+
+class Shaped(_NavReward):
+    """sparse + γ Φ(s') − Φ(s), Φ = −k_d · distance − k_ψ · |bearing| / π."""
+
+    Config = ShapedConfig
+    name = "shaped"
+
+    def potential(self, x: np.ndarray) -> np.ndarray:
+        """Φ(s) = −k_d · distance − k_ψ · |bearing| / π, (B,)."""
+        d, b = _distance_bearing(x)
+        return -self.config.k_d * d - self.config.k_psi * np.abs(b) / np.pi
+
+    def parts(self, x, u, x_next, goal, collision):
+        c = self.config
+        return {"goal": c.goal_reward * goal, "collision": c.collision_reward * collision,
+                "shaping": c.gamma * self.potential(x_next) - self.potential(x)}
+
+
+@dataclass(frozen=True)
+class RobotisConfig:
+    scale: float = 0.005
+    """Multiplies the whole reward: 1/200 (default) makes a goal worth +1 as in ``sparse``;
+    1 gives the ROBOTIS numbers."""
+    goal_reward: float = 200.0
+    """The ROBOTIS goal reward (before ``scale``)."""
+    collision_reward: float = -200.0
+    """The ROBOTIS collision reward (before ``scale``)."""
+    yaw_gain: float = 5.0
+    """The 5 of round(5 · yaw, 2)."""
+    round_yaw: bool = True
+    """Round 5 · yaw to 2 decimals as the original does."""
+    min_goal_distance: float = 0.2
+    """Floor of goal_distance (the goal radius; never reached by states a run produces)."""
+
+    def __post_init__(self) -> None:
+        if self.scale <= 0 or self.min_goal_distance <= 0:
+            raise ConfigError("reward robotis: scale and min_goal_distance must be > 0",
+                              "use positive values")
+
+
+class Robotis(_NavReward):
+    """The heading × distance reward of the ROBOTIS TurtleBot3 DQN example (module docstring)."""
+
+    Config = RobotisConfig
+    name = "robotis"
+
+    def yaw_reward(self, heading: np.ndarray, omega: np.ndarray) -> np.ndarray:
+        """The original's yaw term for a (continuous) action index a = 2 − 2ω/ω_max."""
+        a = 2.0 - 2.0 * np.clip(omega, -self._omega_max, self._omega_max) / self._omega_max
+        angle = -np.pi / 4 + heading + (np.pi / 8) * a + np.pi / 2
+        return 1.0 - 4.0 * np.abs(0.5 - np.modf(0.25 + np.mod(0.5 * angle, 2 * np.pi) / np.pi)[0])
+
+    def parts(self, x, u, x_next, goal, collision):
+        c = self.config
+        d, heading = _distance_bearing(x_next)
+        yaw = c.yaw_gain * self.yaw_reward(heading, u[:, 0])
+        if c.round_yaw:
+            yaw = np.round(yaw, 2)
+        d0 = np.maximum(x_next[:, 5], c.min_goal_distance)
+        product = yaw * np.exp2(d / d0)
+        event = (goal > 0) | (collision > 0)
+        return {"heading_distance": c.scale * np.where(event, 0.0, product),
+                "goal": c.scale * c.goal_reward * np.where(collision > 0, 0.0, goal),
+                "collision": c.scale * c.collision_reward * collision}

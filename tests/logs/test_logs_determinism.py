@@ -1,0 +1,50 @@
+"""The same run twice: byte-identical .mcap files and .rrd files that `rerun rrd compare`
+reports equal; logs rewritten from the Parquet data equal the ones written from memory."""
+
+from __future__ import annotations
+
+import shutil
+
+from logs_helpers import log_files, rerun_cli, rewardlab
+
+
+def run(out, *args):
+    res = rewardlab("run", "smoke", "--out", str(out), "--workers", "2", "--progress", "none",
+                    *args)
+    assert res.returncode == 0, res.stderr
+    assert "warning" not in res.stderr, res.stderr
+    return res
+
+
+def test_same_run_twice_gives_identical_logs(smoke, tmp_path):
+    again = tmp_path / "again"
+    run(again)
+    for ext in ("mcap", "rrd"):
+        ref = log_files(smoke, ext)
+        other = log_files(again, ext)
+        assert [p.relative_to(smoke) for p in ref] == [p.relative_to(again) for p in other]
+        assert ref
+    for a in log_files(smoke, "mcap"):
+        assert (again / a.relative_to(smoke)).read_bytes() == a.read_bytes(), a.name
+    for a in log_files(smoke, "rrd"):
+        res = rerun_cli("rrd", "compare", str(a), str(again / a.relative_to(smoke)))
+        assert res.returncode == 0, res.stderr[-3000:]
+
+
+def test_rrd_compare_tells_different_recordings_apart(smoke):
+    a, b = log_files(smoke, "rrd")[:2]
+    assert rerun_cli("rrd", "compare", str(a), str(b)).returncode != 0
+
+
+def test_logs_rewritten_from_parquet_equal_the_originals(smoke, tmp_path):
+    copy = tmp_path / "copy"
+    shutil.copytree(smoke, copy)
+    for d in copy.rglob("logs"):
+        shutil.rmtree(d)
+    res = run(copy)
+    assert "nothing to compute" in res.stdout
+    for a in log_files(smoke, "mcap"):
+        assert (copy / a.relative_to(smoke)).read_bytes() == a.read_bytes(), a.name
+    for a in log_files(smoke, "rrd"):
+        res = rerun_cli("rrd", "compare", str(a), str(copy / a.relative_to(smoke)))
+        assert res.returncode == 0, res.stderr[-3000:]
