@@ -17,7 +17,7 @@ from bench.grid import _show
 def claims_by_axis(paper: str, results: Path, grid: str,
                    axis: str) -> list[tuple[Any, list[claims.Verdict]]]:
     claims_file = claims.load_claims(paper)
-    cells = claims.load_cells(results, grid)
+    cells = claims.cells_for(claims_file, results, grid)
     if not any(axis in c.axes for c in cells):
         raise ResultsError(f"no cell of grid {grid} has the axis '{axis}'",
                            f"axes: {', '.join(sorted({a for c in cells for a in c.axes}))}")

@@ -444,7 +444,10 @@ def _paired_metric_difference(claim: Claim, a: CellData, b: CellData,
 
 
 def _name(where: dict[str, Any]) -> str:
-    return ",".join(str(v) for v in where.values())
+    """A short name for a selected cell: its axis values (a variant's values, joined)."""
+    def show(v: Any) -> str:
+        return "/".join(str(x) for x in v.values()) if isinstance(v, dict) else str(v)
+    return ",".join(show(v) for v in where.values())
 
 
 def _evaluate_order(claim: Claim, cells: list[CellData], rng: np.random.Generator) -> Verdict:
@@ -637,12 +640,17 @@ def evaluate(claims: ClaimsFile, cells: list[CellData]) -> list[Verdict]:
     return [EVALUATORS[c.kind](c, cells, _rng(c, base_seed)) for c in claims.claims]
 
 
-def check(paper: str, results: Path) -> tuple[ClaimsFile, list[Verdict]]:
-    claims = load_claims(paper)
+def cells_for(claims: ClaimsFile, results: Path, grid: str | None = None) -> list[Any]:
+    """The stored cells a claims file needs, of its grid or of ``grid`` (e.g. an ablation)."""
     # Navigation claims read per-block event counts, not every state (load_nav_cells).
     nav = any(c.metric in NAV_METRICS for c in claims.claims)
-    loader = load_nav_cells if nav else load_cells
-    return claims, evaluate(claims, loader(results, claims.grid))
+    return (load_nav_cells if nav else load_cells)(results, grid or claims.grid)
+
+
+def check(paper: str, results: Path,
+          grid: str | None = None) -> tuple[ClaimsFile, list[Verdict]]:
+    claims = load_claims(paper)
+    return claims, evaluate(claims, cells_for(claims, results, grid))
 
 
 def table(verdicts: list[Verdict]) -> str:

@@ -52,6 +52,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "final trial and the learning curve (final), or none")
     r.add_argument("--no-rerun", action="store_true", help="write no Rerun recordings (.rrd)")
     r.add_argument("--no-mcap", action="store_true", help="write no MCAP files (.mcap)")
+    r.add_argument("--executor", choices=("local", "dask"), default="local",
+                   help="local worker processes (default) or a Dask cluster")
+    r.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="with --executor dask: an existing scheduler (default: a LocalCluster)")
 
     sub.add_parser("list", help="the plugins, by kind, with their config fields and defaults")
 
@@ -69,6 +73,11 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("claims", help="check a paper's claims against stored results")
     c.add_argument("paper", help="a paper folder under bench/papers (e.g. engel2014)")
     c.add_argument("--results", default="results", help="results folder (default: results)")
+    c.add_argument("--grid", default=None,
+                   help="check another grid's results (default: the paper's grid)")
+    c.add_argument("--by", default=None, metavar="AXIS",
+                   help="with --grid: check the claims once per value of this axis "
+                        "(an ablation; prints a table, exit status 0)")
     rp = sub.add_parser("report", help="an HTML + Markdown report from stored results")
     rp.add_argument("results", help="the results folder (as given to run --out)")
     rp.add_argument("--paper", default="engel2014")
@@ -94,9 +103,11 @@ def _load_grid(args: argparse.Namespace):
 def cmd_run(args: argparse.Namespace) -> int:
     from bench.executor import run_grid
     grid = _load_grid(args)
+    if args.scheduler and args.executor != "dask":
+        raise RewardlabError("--scheduler needs --executor dask", "add --executor dask")
     summary = run_grid(grid, Path(args.out), workers=args.workers, force=args.force,
                        progress=args.progress, log=args.log, rerun=not args.no_rerun,
-                       mcap=not args.no_mcap)
+                       mcap=not args.no_mcap, executor=args.executor, scheduler=args.scheduler)
     n_new = sum(len(v) for v in summary.computed.values())
     n_old = sum(summary.skipped.values())
     if n_new == 0 and not summary.failed:
@@ -150,9 +161,15 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 def cmd_claims(args: argparse.Namespace) -> int:
     from bench import claims
-    claims_file, verdicts = claims.check(args.paper, Path(args.results))
+    if args.by is not None:
+        from bench import ablation
+        rows = ablation.claims_by_axis(args.paper, Path(args.results),
+                                       args.grid or claims.load_claims(args.paper).grid, args.by)
+        print(ablation.table(rows, args.by))
+        return 0
+    claims_file, verdicts = claims.check(args.paper, Path(args.results), args.grid)
     print(f"{claims_file.paper}: {claims_file.title}")
-    print(f"results: {Path(args.results) / claims_file.grid}\n")
+    print(f"results: {Path(args.results) / (args.grid or claims_file.grid)}\n")
     print(claims.table(verdicts))
     notes = [v for v in verdicts if v.claim.status == "deviates" or not v.expected or v.detail]
     for v in notes:

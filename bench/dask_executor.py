@@ -29,6 +29,21 @@ def _require_distributed() -> Any:
     return distributed
 
 
+def check_scheduler(address: str) -> None:
+    """Fail fast (before anything is written) if the scheduler's TCP port does not answer."""
+    import socket
+    from urllib.parse import urlparse
+    url = urlparse(address if "://" in address else f"tcp://{address}")
+    if url.scheme not in ("tcp", "tls") or not url.hostname or not url.port:
+        raise RewardlabError(f"scheduler address '{address}' is not tcp://HOST:PORT",
+                             "give e.g. --scheduler tcp://127.0.0.1:8786")
+    try:
+        socket.create_connection((url.hostname, url.port), timeout=5).close()
+    except OSError as err:
+        raise RewardlabError(f"cannot reach the Dask scheduler at {address}: {err}",
+                             "start it (dask scheduler) or check the address") from None
+
+
 def run_job_or_raise(cell: Any, job: Any) -> Any:
     """Run one job on a worker; an exception propagates so that Dask retries the task."""
     from bench.executor import THREAD_VARS, execute_job
@@ -45,23 +60,15 @@ def run_dask(cells: list[Any], jobs: list[Any], workers: int, scheduler: str | N
              retries: int = 2) -> None:
     """Submit every job, write each outcome (``finish``) as it arrives."""
     distributed = _require_distributed()
-    from bench.executor import THREAD_VARS, JobOutcome
+    from bench.executor import JobOutcome, one_blas_thread
 
     cluster = None
     if scheduler is None:
-        saved = {v: os.environ.get(v) for v in THREAD_VARS}
-        os.environ.update({v: "1" for v in THREAD_VARS})
-        try:
+        with one_blas_thread():
             cluster = distributed.LocalCluster(n_workers=max(1, min(workers, len(jobs))),
                                                threads_per_worker=1, processes=True,
                                                host="127.0.0.1", dashboard_address=None,
                                                silence_logs=40)
-        finally:
-            for v, old in saved.items():
-                if old is None:
-                    os.environ.pop(v, None)
-                else:
-                    os.environ[v] = old
         client = distributed.Client(cluster)
     else:
         try:

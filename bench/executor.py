@@ -7,19 +7,21 @@ chunking and the number of workers never change a number.
 
 from __future__ import annotations
 
+import contextlib
 import heapq
 import math
 import multiprocessing as mp
 import os
 import time
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from bench import atomic, logs, meta, store
+from bench.errors import RewardlabError
 from bench.grid import Grid, ResolvedCell, resolve_all
 from bench.progress import Progress
 
@@ -57,6 +59,21 @@ class RunSummary:
     @property
     def failed(self) -> bool:
         return any(self.errors.values())
+
+
+@contextlib.contextmanager
+def one_blas_thread() -> Iterator[None]:
+    """Worker processes started inside this block use one BLAS/OpenMP/numba thread each."""
+    saved = {v: os.environ.get(v) for v in THREAD_VARS}
+    os.environ.update({v: "1" for v in THREAD_VARS})
+    try:
+        yield
+    finally:
+        for v, old in saved.items():
+            if old is None:
+                os.environ.pop(v, None)
+            else:
+                os.environ[v] = old
 
 
 def _chunks(seeds: Sequence[int], parts: int) -> list[tuple[int, ...]]:
@@ -142,14 +159,20 @@ def prepare(grid: Grid, out: Path, force: bool) -> tuple[list[ResolvedCell], dic
 
 
 def run_grid(grid: Grid, out: Path, workers: int | None = None, force: bool = False,
-             progress: str = "auto",
-             submit: Callable[..., Any] | None = None,
-             log: str = "all", rerun: bool = True, mcap: bool = True) -> RunSummary:
+             progress: str = "auto", log: str = "all", rerun: bool = True, mcap: bool = True,
+             executor: str = "local", scheduler: str | None = None) -> RunSummary:
     """Run every missing (cell, seed) of ``grid`` into ``out``.
 
     ``log`` ('all', 'final', 'none'), ``rerun`` and ``mcap`` choose the viewer logs that are
     written beside the Parquet files of each job (see :mod:`bench.logs`)."""
     out = Path(out)
+    if executor not in ("local", "dask"):
+        raise RewardlabError(f"unknown executor '{executor}'", "use local or dask")
+    if executor == "dask":
+        from bench.dask_executor import _require_distributed, check_scheduler
+        _require_distributed()  # fail before anything is written
+        if scheduler is not None:
+            check_scheduler(scheduler)
     log_options = logs.Options(log, rerun, mcap)
     workers = workers or os.cpu_count() or 1
     cells, missing, skipped = prepare(grid, out, force)
@@ -195,6 +218,9 @@ def run_grid(grid: Grid, out: Path, workers: int | None = None, force: bool = Fa
     try:
         if not jobs:
             pass
+        elif executor == "dask":
+            from bench.dask_executor import run_dask
+            run_dask(cells, jobs, workers, scheduler, finish, bar.advance)
         elif workers == 1:
             for job in jobs:
                 finish(execute_job(cells[job.cell], job, progress=bar.advance))
@@ -213,36 +239,28 @@ def _run_pool(cells: list[ResolvedCell], jobs: list[Job], workers: int, bar: Pro
               finish: Callable[[JobOutcome], None]) -> None:
     ctx = mp.get_context("spawn")
     queue = ctx.Queue()
-    saved = {v: os.environ.get(v) for v in THREAD_VARS}
-    os.environ.update({v: "1" for v in THREAD_VARS})  # one BLAS thread per worker
-    try:
-        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx,
-                                 initializer=_init_worker, initargs=(queue,)) as pool:
-            pending: dict[Future, Job] = {pool.submit(execute_job, cells[j.cell], j): j
-                                          for j in jobs}
-            try:
-                while pending:
-                    done, _ = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
-                    _drain(queue, bar)
-                    for fut in done:
-                        job = pending.pop(fut)
-                        try:
-                            outcome = fut.result()
-                        except Exception as err:  # noqa: BLE001 - e.g. a worker killed by the OS
-                            outcome = JobOutcome(job, error=f"worker failed: "
-                                                            f"{type(err).__name__}: {err}")
-                        finish(outcome)
+    pool_args = dict(max_workers=min(workers, len(jobs)), mp_context=ctx,
+                     initializer=_init_worker, initargs=(queue,))
+    with one_blas_thread(), ProcessPoolExecutor(**pool_args) as pool:
+        pending: dict[Future, Job] = {pool.submit(execute_job, cells[j.cell], j): j
+                                      for j in jobs}
+        try:
+            while pending:
+                done, _ = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
                 _drain(queue, bar)
-            except BaseException:
-                for fut in pending:
-                    fut.cancel()
-                raise
-    finally:
-        for v, old in saved.items():
-            if old is None:
-                os.environ.pop(v, None)
-            else:
-                os.environ[v] = old
+                for fut in done:
+                    job = pending.pop(fut)
+                    try:
+                        outcome = fut.result()
+                    except Exception as err:  # noqa: BLE001 - e.g. a worker killed by the OS
+                        outcome = JobOutcome(job, error=f"worker failed: "
+                                                        f"{type(err).__name__}: {err}")
+                    finish(outcome)
+            _drain(queue, bar)
+        except BaseException:
+            for fut in pending:
+                fut.cancel()
+            raise
 
 
 def _drain(queue: Any, bar: Progress) -> None:

@@ -8,6 +8,8 @@ fails until claims.toml is updated.
 import numpy as np
 import pytest
 
+from claim_params import check_claim, claim_params
+
 from bench import claims, nav_metrics
 from bench.metrics import MetricError
 
@@ -15,18 +17,9 @@ PAPER = "shaping"
 CLAIMS = claims.load_claims(PAPER).claims
 
 
-def _param(claim):
-    marks = [pytest.mark.claims]
-    if claim.status == "deviates":
-        marks.append(pytest.mark.xfail(strict=True, reason=claim.deviation))
-    return pytest.param(claim.id, marks=marks, id=claim.id)
-
-
-@pytest.mark.parametrize("claim_id", [_param(c) for c in CLAIMS])
+@pytest.mark.parametrize("claim_id", claim_params(PAPER))
 def test_claim(paper_verdicts, claim_id):
-    v = paper_verdicts(PAPER)[claim_id]
-    assert v.holds, (f"{claim_id} ({v.claim.source}): ours {v.ours}, 95 % CI {v.ci}; "
-                     f"paper {v.paper}; tolerance {v.tolerance}. {v.detail}")
+    check_claim(paper_verdicts(PAPER), claim_id)
 
 
 # ---------------------------------------------------------------- the metrics behind them

@@ -4,7 +4,8 @@ The rerun CLI writes analytics settings under ``$XDG_CONFIG_HOME/rerun`` and
 ``$XDG_DATA_HOME/rerun`` on first use. rerun 0.41 turns analytics off when ``CI`` is set (the
 variable ``RERUN_ANALYTICS`` is not read by this version; ``FORCE_RERUN_ANALYTICS`` forces
 them on). The tests set ``CI`` and point the XDG folders at a temporary folder, in this process
-and so in every subprocess they start, so nothing outside the test folders changes.
+and so in every subprocess they start (and ``TMPDIR``, where ``view`` writes blueprint files),
+so nothing outside the test folders changes.
 """
 
 from __future__ import annotations
@@ -15,14 +16,16 @@ from pathlib import Path
 import pytest
 from logs_helpers import rewardlab
 
-TOOL_VARS = ("XDG_CONFIG_HOME", "XDG_DATA_HOME", "XDG_CACHE_HOME", "CI")
+TOOL_VARS = ("XDG_CONFIG_HOME", "XDG_DATA_HOME", "XDG_CACHE_HOME", "CI", "TMPDIR")
 
 
 @pytest.fixture(scope="session", autouse=True)
 def tool_state(tmp_path_factory) -> dict[str, str]:
     home = tmp_path_factory.mktemp("tool-home")
+    (home / "tmp").mkdir()
     values = {"XDG_CONFIG_HOME": str(home / "config"), "XDG_DATA_HOME": str(home / "data"),
-              "XDG_CACHE_HOME": str(home / "cache"), "CI": os.environ.get("CI", "1")}
+              "XDG_CACHE_HOME": str(home / "cache"), "CI": os.environ.get("CI", "1"),
+              "TMPDIR": str(home / "tmp")}  # `view --experiment` writes its .rbl there
     saved = {k: os.environ.get(k) for k in TOOL_VARS}
     os.environ.update(values)
     yield values

@@ -1,0 +1,62 @@
+"""The Dask executor: same bits as the local executor, and a killed worker is survived."""
+
+import os
+import signal
+import threading
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from bench.executor import run_grid
+from bench.grid import Grid
+
+distributed = pytest.importorskip("distributed")
+
+
+def parquet_arrays(root):
+    out = {}
+    for p in sorted(root.rglob("*.parquet")):
+        t = pq.read_table(p)
+        out[str(p.relative_to(root))] = {c: t.column(c).to_numpy(zero_copy_only=False)
+                                         for c in t.column_names}
+    return out
+
+
+def test_local_cluster_matches_local_and_survives_a_killed_worker(tmp_path):
+    grid = Grid.load("smoke").with_overrides(trials=300)
+    run_grid(grid, tmp_path / "local", workers=2, progress="none", log="none")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None,
+                                  silence_logs=50) as cluster:
+        victim = next(iter(cluster.workers.values())).process.pid
+        killed = []
+
+        def kill():
+            os.kill(victim, signal.SIGKILL)
+            killed.append(victim)
+
+        timer = threading.Timer(2.0, kill)
+        timer.start()
+        summary = run_grid(grid, tmp_path / "dask", workers=2, progress="none", log="none",
+                           executor="dask", scheduler=cluster.scheduler_address)
+        timer.cancel()
+    assert killed, "the worker was not killed during the grid"
+    assert not summary.failed
+    local, dask = parquet_arrays(tmp_path / "local"), parquet_arrays(tmp_path / "dask")
+    assert local.keys() == dask.keys() and len(local) == 6 * 4 * 2
+    for name in local:
+        for col, values in local[name].items():
+            assert np.array_equal(values, dask[name][col], equal_nan=values.dtype.kind == "f"), \
+                (name, col)
+    for p in (tmp_path / "local").rglob("*.parquet"):
+        assert p.read_bytes() == (tmp_path / "dask" / p.relative_to(tmp_path / "local")).read_bytes()
+
+
+def test_missing_scheduler_is_a_clear_error(tmp_path, capsys):
+    from bench.cli import main
+    code = main(["run", "smoke", "--out", str(tmp_path / "x"), "--executor", "dask",
+                 "--scheduler", "tcp://127.0.0.1:9", "--progress", "none"])
+    err = capsys.readouterr().err
+    assert code == 2 and "cannot reach the Dask scheduler" in err
+    assert not (tmp_path / "x").exists()
