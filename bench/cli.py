@@ -92,6 +92,8 @@ def build_parser() -> argparse.ArgumentParser:
     n.add_argument("--claims", action="append", default=[], metavar="PAPER=PATH",
                    help="check PAPER against another claims file")
     n.add_argument("--progress", choices=("auto", "bar", "lines", "none"), default="auto")
+    n.add_argument("--log", choices=("all", "final", "none"), default="final",
+                   help="viewer logs of the runs (default: final trial and learning curves)")
     return p
 
 
@@ -217,7 +219,8 @@ def cmd_nightly(args: argparse.Namespace) -> int:
             raise RewardlabError(f"--date '{args.date}' is not a date",
                                  "write YYYY-MM-DD") from None
     s = nightly(args.grids, Path(args.out), force=args.force, date=args.date,
-                workers=args.workers, progress=args.progress, claims_files=overrides)
+                workers=args.workers, progress=args.progress, claims_files=overrides,
+                log=args.log)
     computed = sum(n for g in s["grids"].values() for n in g["computed"].values())
     print(f"nightly {s['date']}: {len(s['grids'])} grid(s), {computed} experiments computed; "
           f"previous night: {s['previous'] or 'none'}")

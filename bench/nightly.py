@@ -94,7 +94,7 @@ def compare(previous: dict[str, Any], current: dict[str, Any]) -> tuple[list[str
 
 def nightly(grids: list[str], out: Path, force: bool = False, date: str | None = None,
             workers: int | None = None, progress: str = "auto",
-            claims_files: dict[str, Path] | None = None) -> dict[str, Any]:
+            claims_files: dict[str, Path] | None = None, log: str = "final") -> dict[str, Any]:
     from reports.report import REPORTED, build
     out = Path(out)
     date = date or dt.datetime.now(dt.timezone.utc).date().isoformat()
@@ -105,7 +105,7 @@ def nightly(grids: list[str], out: Path, force: bool = False, date: str | None =
                                "reports": {}}
     failed = False
     for grid in loaded:
-        run = run_grid(grid, results, workers=workers, force=force, progress=progress)
+        run = run_grid(grid, results, workers=workers, force=force, progress=progress, log=log)
         failed |= run.failed
         summary["grids"][grid.name] = {
             "computed": {k: len(v) for k, v in run.computed.items()},
@@ -116,7 +116,7 @@ def nightly(grids: list[str], out: Path, force: bool = False, date: str | None =
             cf = claims.load_claims(paper, (claims_files or {}).get(paper))
             if cf.grid != grid.name:
                 continue
-            verdicts = claims.evaluate(cf, claims.load_cells(results, grid.name))
+            verdicts = claims.evaluate(cf, claims.cells_for(cf, results, grid.name))
             summary["claims"][paper] = {
                 v.claim.id: {"holds": v.holds, "expected": v.expected, "status": v.claim.status,
                              "ours": v.ours, "ci": v.ci} for v in verdicts}

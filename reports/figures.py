@@ -1,5 +1,7 @@
 """Our versions of the arm paper's figures (Engel et al., Figs. 3-8), from stored results only.
 
+The navigation paper's figures are in :mod:`reports.navigation`.
+
 Each function takes loaded trajectories (``bench.store.load_trajectories``) and a path, draws
 one PNG with matplotlib (Agg: no display needed) and returns its caption.
 """
@@ -32,8 +34,9 @@ def _time(traj: Trajectories) -> np.ndarray:
     return np.arange(traj.info["steps"] + 1) * traj.info["dt"]
 
 
-def _save(fig: Any, path: Path) -> None:
-    fig.tight_layout()
+def _save(fig: Any, path: Path, rect: tuple[float, float, float, float] | None = None) -> None:
+    """Lay out (within ``rect`` of the figure, leaving room for a figure legend) and save."""
+    fig.tight_layout(rect=rect)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 

@@ -1,12 +1,16 @@
 """``rewardlab report``: a self-contained HTML page and a Markdown twin from stored results.
 
-Built from the results folder only (no rerun): the claims table (Tables 2 and 3 beside ours),
-the figures, and the provenance (grid file, cell keys, versions, commit, commands).
+Built from the results folder only (no rerun): the claims table (Tables 2 and 3 beside ours
+for ``engel2014``; our thresholds for the navigation paper ``shaping``), the figures, and the
+provenance (grid file, cell keys, versions, commit, commands). A claim that cannot be evaluated
+on the stored results (e.g. too few blocks, a missing cell) is shown as such in the table; the
+rest of the report is still built.
 """
 
 from __future__ import annotations
 
 import base64
+import dataclasses
 import html
 import json
 import time
@@ -17,7 +21,46 @@ from bench import atomic, claims, store
 from bench.errors import ResultsError
 from bench.seeding import Role, generator
 
-REPORTED = ("engel2014",)  # papers with figures; navigation figures come with its issue
+REPORTED = ("engel2014", "shaping")  # papers with figures (the nightly builds their reports)
+
+NAV_NOTE = ("The paper gives no numbers and no experiment: claims N1–N3 are our measurable "
+            "reading of its arguments, and every threshold (tolerance) below is ours, fixed "
+            "before the grid was run.")
+
+
+@dataclasses.dataclass
+class FailedVerdict(claims.Verdict):
+    """A claim whose evaluation raised on these results: shown, never counted as expected."""
+
+    error: str = ""
+
+    @property
+    def expected(self) -> bool:
+        return False
+
+    @property
+    def label(self) -> str:
+        return "not evaluated (error)"
+
+
+def evaluate(claims_file: claims.ClaimsFile, cells: list[Any]) -> list[claims.Verdict]:
+    """:func:`bench.claims.evaluate` claim by claim: a claim that raises (too little data, a
+    cell missing from the grid) becomes a :class:`FailedVerdict` instead of ending the report.
+    Each claim draws from its own stream, so the verdicts equal ``claims.check``'s."""
+    verdicts: list[claims.Verdict] = []
+    for claim in claims_file.claims:
+        try:
+            verdicts += claims.evaluate(dataclasses.replace(claims_file, claims=(claim,)), cells)
+        except Exception as err:  # noqa: BLE001 - any failure of one claim is reported
+            msg = f"{type(err).__name__}: {err}"
+            verdicts.append(FailedVerdict(claim, False, ours="(not evaluated)", ci="–",
+                                          paper="–", tolerance=_tolerance(claim), detail=msg,
+                                          error=msg))
+    return verdicts
+
+
+def _tolerance(claim: claims.Claim) -> str:
+    return "–" if claim.tolerance is None else f"ours: {claim.tolerance:g}"
 
 
 def _cells_by_reward(results: Path, grid: str) -> tuple[dict[str, Any], dict[str, dict]]:
@@ -51,21 +94,49 @@ def _provenance(results: Path, grid: str) -> dict[str, Any]:
 
 def build(results: Path, paper: str, out: Path) -> dict[str, Any]:
     """Write ``out/report.html``, ``out/report.md`` and the PNGs; returns what was written."""
-    from reports import figures
+    from reports import navigation
+    start = time.perf_counter()
     results, out = Path(results), Path(out)
-    claims_file, verdicts = claims.check(paper, results)
+    claims_file = claims.load_claims(paper)
     grid = claims_file.grid
+    cells = claims.cells_for(claims_file, results)
+    if not cells:
+        raise ResultsError(f"no cells of grid {grid} under {results}", f"run rewardlab run {grid}")
+    verdicts = evaluate(claims_file, cells)
+    out.mkdir(parents=True, exist_ok=True)
+    if navigation.is_navigation(claims_file):
+        first = cells[0].document
+        rng = generator(int(first["schedule"]["base_seed"]), 0, Role.STATISTICS)
+        figs = navigation.figures(results, grid, cells, rng, out)
+    else:
+        del cells  # the arm figures load the trajectories themselves
+        figs = _arm_figures(results, grid, out)
+    prov = _provenance(results, grid)
+    md = _markdown(claims_file, verdicts, figs, prov, results, grid)
+    atomic.write_text(out / "report.md", md)
+    atomic.write_text(out / "report.html", _html(claims_file, verdicts, figs, prov, results,
+                                                 grid, out))
+    atomic.write_text(out / "claims.json", json.dumps(
+        [{"id": v.claim.id, "holds": v.holds, "status": v.claim.status, "ours": v.ours,
+          "ci": v.ci, "paper": v.paper, "values": v.values,
+          **({"error": v.error} if isinstance(v, FailedVerdict) else {})} for v in verdicts],
+        indent=2, default=float) + "\n")
+    return {"out": out, "figures": [f for f, _ in figs], "verdicts": verdicts,
+            "seconds": time.perf_counter() - start}
+
+
+def _arm_figures(results: Path, grid: str, out: Path) -> list[tuple[str, str]]:
+    """Figs. 3-8 of the arm paper (engel2014) from the trajectories of its reward cells."""
+    from reports import figures
     trajs, records = _cells_by_reward(results, grid)
     if not trajs:
         raise ResultsError(f"no cells of grid {grid} under {results}", f"run rewardlab run {grid}")
-    out.mkdir(parents=True, exist_ok=True)
     first = next(iter(records.values()))["document"]
     target = float(first["reward"]["config"]["target"][0])
     q = tuple(first["reward"]["config"]["q"])
     gamma = float(first["schedule"]["discount"])
     rng = generator(int(first["schedule"]["base_seed"]), 0, Role.STATISTICS)
     figs: list[tuple[str, str]] = []
-    start = time.perf_counter()
 
     def fig(name: str, draw: Any, *args: Any) -> None:
         path = out / name
@@ -79,17 +150,7 @@ def build(results: Path, paper: str, out: Path) -> dict[str, Any]:
             gamma)
         fig("fig6_normalised_discounted.png", figures.normalised_discounted_rewards,
             trajs["quadratic"], target, q, gamma)
-    prov = _provenance(results, grid)
-    md = _markdown(claims_file, verdicts, figs, prov, results, grid)
-    atomic.write_text(out / "report.md", md)
-    atomic.write_text(out / "report.html", _html(claims_file, verdicts, figs, prov, results,
-                                                 grid, out))
-    atomic.write_text(out / "claims.json", json.dumps(
-        [{"id": v.claim.id, "holds": v.holds, "status": v.claim.status, "ours": v.ours,
-          "ci": v.ci, "paper": v.paper, "values": v.values} for v in verdicts],
-        indent=2, default=float) + "\n")
-    return {"out": out, "figures": [f for f, _ in figs], "verdicts": verdicts,
-            "seconds": time.perf_counter() - start}
+    return figs
 
 
 def _commands(results: Path, grid: str, paper: str) -> list[str]:
@@ -98,12 +159,24 @@ def _commands(results: Path, grid: str, paper: str) -> list[str]:
             f"rewardlab report {results} --paper {paper} -o REPORT_DIR"]
 
 
+def _claims_heading(claims_file) -> tuple[str, str]:
+    """The claims section's heading and the note under it."""
+    from reports import navigation
+    if navigation.is_navigation(claims_file):
+        return "Claims (the thresholds are ours: the paper gives no numbers)", NAV_NOTE
+    return "Claims (Tables 2 and 3 beside ours)", ""
+
+
 def _markdown(claims_file, verdicts, figs, prov, results, grid) -> str:
+    heading, note = _claims_heading(claims_file)
     lines = [f"# {claims_file.title}", "", f"Paper `{claims_file.paper}`, grid `{grid}`, "
-             f"results `{results}`.", "", "## Claims (Tables 2 and 3 beside ours)", "",
-             claims.table(verdicts), ""]
+             f"results `{results}`.", "", f"## {heading}", ""]
+    lines += [note, ""] if note else []
+    lines += [claims.table(verdicts), ""]
     for v in verdicts:
-        if v.claim.status == "deviates":
+        if isinstance(v, FailedVerdict):
+            lines += [f"- **{v.claim.id} could not be evaluated** on these results: {v.error}"]
+        elif v.claim.status == "deviates":
             lines += [f"- **{v.claim.id} deviates**: {v.claim.deviation}"]
     lines += ["", "Tolerances and their reasons:", ""]
     lines += [f"- {v.claim.id}: {v.tolerance}; {v.claim.reason}" for v in verdicts]
@@ -121,14 +194,20 @@ def _markdown(claims_file, verdicts, figs, prov, results, grid) -> str:
     return "\n".join(lines)
 
 
+def _why(v: claims.Verdict) -> str:
+    if isinstance(v, FailedVerdict):
+        return f"not evaluated: {v.error}"
+    return v.claim.deviation if v.claim.status == "deviates" else v.claim.reason
+
+
 def _html(claims_file, verdicts, figs, prov, results, grid, out) -> str:
     e = html.escape
     rows = "".join(
         f"<tr class='{'ok' if v.expected else 'bad'}'><td>{e(v.claim.id)}</td>"
         f"<td>{e(v.claim.source)}</td><td>{e(v.paper)}</td><td>{e(v.ours)}</td>"
         f"<td>{e(v.ci)}</td><td>{e(v.tolerance)}</td><td>{e(v.label)}</td>"
-        f"<td>{e(v.claim.deviation if v.claim.status == 'deviates' else v.claim.reason)}</td></tr>"
-        for v in verdicts)
+        f"<td>{e(_why(v))}</td></tr>" for v in verdicts)
+    heading, note = _claims_heading(claims_file)
     images = "".join(
         f"<figure><img src='data:image/png;base64,"
         f"{base64.b64encode((out / name).read_bytes()).decode()}' alt='{e(name)}'>"
@@ -145,7 +224,7 @@ figure{{margin:1.5em 0}}pre{{background:#f6f6f6;padding:1em;overflow:auto}}</sty
 <body><h1>{e(claims_file.title)}</h1>
 <p>Paper <code>{e(claims_file.paper)}</code>, grid <code>{e(grid)}</code>,
 results <code>{e(str(results))}</code>.</p>
-<h2>Claims: Tables 2 and 3 beside ours</h2>
+<h2>{e(heading)}</h2>{f"<p>{e(note)}</p>" if note else ""}
 <table><tr><th>claim</th><th>source</th><th>paper</th><th>ours</th><th>95 % CI</th>
 <th>tolerance</th><th>verdict</th><th>reason / deviation</th></tr>{rows}</table>
 <h2>Figures</h2>{images}

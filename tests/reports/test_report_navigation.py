@@ -1,0 +1,141 @@
+"""The navigation (shaping) report: claims with our thresholds, paths, goal rates, R̄."""
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from bench import claims
+from bench.cli import main
+from bench.executor import run_grid
+from bench.grid import Grid
+from reports import report
+
+# Named "shaping" so the paper's claims apply; no robotis cell, so some claims cannot be
+# evaluated, and so few blocks that the others are noise: the report must still be built.
+SMALL_SHAPING = """
+name = "shaping"
+seed = 5
+experiments = 3
+trials = 20
+steps = 100
+continuing = true
+greedy_final = false
+
+[plant]
+name = "unicycle"
+
+[learner]
+name = "differential_ac"
+
+[reward]
+name = "sparse"
+
+[grid]
+reward.name = ["sparse", "shaped"]
+learner = [{ name = "differential_ac" }, { name = "discounted_ac", gamma = 0.9 }]
+"""
+
+FIGURES = ("nav_paths.png", "nav_goal_rates.png", "nav_avg_reward.png")
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("nav")
+    grid = tmp / "shaping.toml"
+    grid.write_text(SMALL_SHAPING)
+    out = tmp / "results"
+    run_grid(Grid.load(grid), out, workers=1, progress="none", log="none")
+    return out
+
+
+def test_shaping_is_reported_nightly():
+    assert "shaping" in report.REPORTED and "engel2014" in report.REPORTED
+
+
+def test_report_writes_html_markdown_and_navigation_figures(results, tmp_path, capsys):
+    assert main(["report", str(results), "--paper", "shaping", "-o", str(tmp_path)]) == 0
+    assert "3 figures" in capsys.readouterr().out
+    for name in ("report.html", "report.md", *FIGURES):
+        assert (tmp_path / name).stat().st_size > 1000, name
+    html = (tmp_path / "report.html").read_text()
+    assert html.count("data:image/png;base64,") == 3
+    assert "the paper gives no numbers" in html
+    md = (tmp_path / "report.md").read_text()
+    assert "thresholds are ours" in md and "```toml" in md and 'name = "shaping"' in md
+    assert "Tables 2 and 3" not in md
+    for name in FIGURES:
+        assert f"![{name}]({name})" in md
+
+
+def test_claims_that_cannot_be_evaluated_are_shown_not_raised(results, tmp_path):
+    # claims.check itself raises: the grid has no robotis cell.
+    with pytest.raises(Exception, match="robotis"):
+        claims.check("shaping", results)
+    res = report.build(results, "shaping", tmp_path)
+    by_id = {v.claim.id: v for v in res["verdicts"]}
+    assert set(by_id) == {c.id for c in claims.load_claims("shaping").claims}
+    failed = {i for i, v in by_id.items() if isinstance(v, report.FailedVerdict)}
+    assert failed == {"N2-settled-robotis", "N2-matches-robotis", "N3-robotis"}
+    assert all(not v.expected and v.label == "not evaluated (error)"
+               for i, v in by_id.items() if i in failed)
+    md = (tmp_path / "report.md").read_text()
+    assert "**N3-robotis could not be evaluated**" in md
+    stored = {c["id"]: c for c in json.loads((tmp_path / "claims.json").read_text())}
+    assert "robotis" in stored["N3-robotis"]["error"]
+    assert "error" not in stored["N1"]
+
+
+def test_evaluated_claims_equal_the_claims_engine(results, tmp_path):
+    cf = claims.load_claims("shaping")
+    cells = claims.cells_for(cf, results)
+    ours = {v.claim.id: v for v in report.evaluate(cf, cells)}
+    for claim in cf.claims:
+        if claim.id in ("N2-settled-robotis", "N2-matches-robotis", "N3-robotis"):
+            continue
+        single = claims.evaluate(claims.ClaimsFile(cf.paper, cf.title, cf.grid, (claim,),
+                                                   cf.path), cells)[0]
+        assert (ours[claim.id].ours, ours[claim.id].ci, ours[claim.id].holds) == \
+            (single.ours, single.ci, single.holds)
+    table = claims.table(list(ours.values()))
+    report.build(results, "shaping", tmp_path)
+    assert table in (tmp_path / "report.md").read_text()
+
+
+def test_navigation_figures_read_only_what_they_need(results, tmp_path, monkeypatch):
+    # No figure loads whole trajectories (the full grid stores ~1.3 GB of states).
+    from bench import store
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("load_trajectories called")
+
+    monkeypatch.setattr(store, "load_trajectories", forbidden)
+    monkeypatch.setattr(store, "load_steps", forbidden)
+    res = report.build(results, "shaping", tmp_path)
+    assert res["figures"] == list(FIGURES)
+
+
+def test_paths_pick_the_differential_cells_and_label_learners(results):
+    from reports import navigation
+    cells = claims.cells_for(claims.load_claims("shaping"), results)
+    chosen = navigation._differential(cells)
+    assert [navigation.reward_of(c) for c in chosen] == ["sparse", "shaped"]
+    assert {navigation.learner_of(c) for c in chosen} == {"differential_ac"}
+    assert "discounted_ac γ=0.9" in {navigation.learner_of(c) for c in cells}
+
+
+def test_engel_report_still_builds_without_navigation_figures(tmp_path):
+    engel = (Path(__file__).parents[2] / "bench" / "papers" / "engel2014" / "grid.toml")
+    text = re.sub(r'name = "mlac".*', 'name = "random"', engel.read_text())
+    text = text.replace("experiments = 50", "experiments = 4").replace("trials = 200",
+                                                                        "trials = 30")
+    grid = tmp_path / "engel.toml"
+    grid.write_text(text)
+    out = tmp_path / "results"
+    run_grid(Grid.load(grid), out, workers=1, progress="none", log="none")
+    res = report.build(out, "engel2014", tmp_path / "rep")
+    assert not any(f.startswith("nav_") for f in res["figures"])
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "Tables 2 and 3 beside ours" in md and "thresholds are ours" not in md
+    assert not any(isinstance(v, report.FailedVerdict) for v in res["verdicts"])
