@@ -26,3 +26,12 @@ def test_bench_runner_fixed_learner(benchmark):
                               if cell.document[sec]["name"] == "fixed" else {}}
     traj = benchmark(runner.run, cell, range(50))
     assert traj.states.shape == (50, 5, 101, 2)
+
+
+def test_bench_engel2014_cell_mlac_few_trials(benchmark):
+    """The whole engel2014 quadratic cell (MLAC, 50 seeds in one batch) with 5 trials."""
+    grid = Grid.load("engel2014").with_overrides(trials=5)
+    cell = resolve_all(grid)[0]
+    assert cell.document["learner"]["name"] == "mlac"
+    traj = benchmark.pedantic(runner.run, args=(cell, range(50)), rounds=3, iterations=1)
+    assert traj.states.shape == (50, 5, 101, 2) and not traj.diverged.any()
