@@ -11,7 +11,11 @@ a kill leaves either no file or a complete one, plus at most a stray ``.*.tmp`` 
 next run deletes before it rewrites what that file should have held (see below).
 
 Modes (``rewardlab run --log``): ``all`` every step of every trial; ``final`` the final
-(greedy) trial's steps and the learning curve of every trial; ``none`` no logs.
+(greedy) trial's steps and the learning curve of every trial; ``none`` no logs. A
+navigation-like plant also gets ROS 2 pose/goal messages and 2-D points, paths and an arena view
+(:mod:`bench.logs.nav`; poses decimated beyond ``nav.POSE_ROWS`` rows per experiment). For the
+``shaping`` grid (200 blocks x 1000 steps x 20 seeds x 9 cells) ``--log all`` writes several
+GB: ``--log final`` (the last block, every learning curve) is the recommended mode.
 ``--no-rerun`` / ``--no-mcap`` drop one format.
 
 Naming and coverage. A file ``seeds-A-B.<ext>`` holds exactly the seeds A … B (a contiguous

@@ -29,10 +29,14 @@ offsets, Footer) is serialised by ``mcap.records``. Tests read the files back wi
 ``mcap.reader.make_reader`` and the non-seeking reader with CRC checks.
 
 Sources are columnar batches of messages (:class:`Batch`) on declared channels
-(:class:`ChannelSpec`); a plant with poses (the navigation plant) can add a source that
-encodes ``geometry_msgs/msg/PoseStamped`` with mcap-ros2-support's CDR encoder on a channel
-with schema encoding ``ros2msg`` and message encoding ``cdr`` (the file's profile then becomes
-``ros2``), without changing the writer.
+(:class:`ChannelSpec`). A navigation-like plant (:mod:`bench.logs.nav`) adds, after the JSON
+channels, ``/exp/NNN/pose`` (``geometry_msgs/msg/PoseStamped``) and ``/exp/NNN/goal``
+(``geometry_msgs/msg/PointStamped``) with schema encoding ``ros2msg`` (the standard message
+definitions) and message encoding ``cdr`` (:func:`nav_sources`). The CDR bytes are packed with
+NumPy (the layout is fixed), and :func:`bench.logs.nav.check` compares them once per process
+with mcap-ros2-support's own encoder; mcap-ros2-support's ``Writer`` costs its per-message
+``add_message`` plus a Python encoder call, and writes a file of its own. The profile stays
+``""``: the ros2 profile requires every channel to be CDR.
 """
 
 from __future__ import annotations
@@ -170,10 +174,12 @@ def _schema_bytes(schema: dict[str, Any]) -> bytes:
     return json.dumps(schema, separators=(",", ":")).encode()
 
 
-def json_sources(traj: Trajectories, ctx: JobContext
+def json_sources(traj: Trajectories, ctx: JobContext,
+                 extra: Callable[[list[int]], list[Batch]] | None = None
                  ) -> tuple[list[ChannelSpec], Callable[[], Iterator[list[Batch]]]]:
     """The step and learning channels of every experiment, and their messages in blocks of
-    trials in time order."""
+    trials in time order. ``extra(trials)``: more batches of the logged ``trials`` of a block
+    (on channels declared after these, see :func:`nav_sources`)."""
     info = traj.info
     B, T, S1, n = traj.states.shape
     S = S1 - 1
@@ -252,9 +258,79 @@ def json_sources(traj: Trajectories, ctx: JobContext
         for t0 in range(0, T, block):
             trials = list(range(t0, min(T, t0 + block)))
             here = [t for t in trials if t in wanted]
-            yield ([steps(here)] if here else []) + [learning(trials)]
+            yield ([steps(here)] + (extra(here) if extra else []) if here else []) \
+                + [learning(trials)]
 
     return channels, blocks
+
+
+def _binary(rows: np.ndarray) -> pa.Array:
+    """(N, size) uint8 -> a binary array of N values of ``size`` bytes."""
+    N, size = rows.shape
+    return pa.Array.from_buffers(pa.large_binary(), N, [
+        None, pa.py_buffer(np.arange(N + 1, dtype=np.int64) * size),
+        pa.py_buffer(np.ascontiguousarray(rows).tobytes())])
+
+
+def nav_sources(traj: Trajectories, ctx: JobContext, scene: Any, offset: int
+                ) -> tuple[list[ChannelSpec], Callable[[list[int]], list[Batch]]]:
+    """The ROS 2 pose and goal channels of every experiment (see :mod:`bench.logs.nav`), their
+    channel indices from ``offset``, and the batches of a list of logged trials."""
+    from bench.logs import nav
+    nav.check()
+    info = traj.info
+    B, T, S1, _ = traj.states.shape
+    S = S1 - 1
+    dt_ns = int(round(float(info["dt"]) * 1e9))
+    logged = list(range(T)) if ctx.mode == "all" else [T - 1]
+    every = nav.stride(len(logged), S)
+    ks = nav.pose_steps(S, every)
+    st = traj.states
+    # goal rows of every logged trial, and each one's sequence number on its channel
+    gmask = np.stack([nav.goal_rows(st[b][logged][..., scene.goal_x],
+                                    st[b][logged][..., scene.goal_y]) for b in range(B)])
+    gseq = np.cumsum(gmask.reshape(B, -1), axis=1).reshape(gmask.shape) - 1
+    where = {t: i for i, t in enumerate(logged)}
+    channels: list[ChannelSpec] = []
+    for seed in (int(s) for s in traj.seeds):
+        meta = {"experiment": str(seed), "seed": str(seed), "frame_id": nav.FRAME_ID}
+        channels.append(ChannelSpec(f"/exp/{seed:03d}/pose", nav.POSE_TYPE, "ros2msg",
+                                    nav.POSE_MSGDEF.encode(), "cdr",
+                                    {**meta, "every_steps": str(every)}))
+        channels.append(ChannelSpec(f"/exp/{seed:03d}/goal", nav.POINT_TYPE, "ros2msg",
+                                    nav.POINT_MSGDEF.encode(), "cdr", meta))
+
+    def batches(trials: list[int]) -> list[Batch]:
+        out = []
+        tr = np.asarray(trials)
+        li = np.asarray([where[t] for t in trials])
+        for b in range(B):
+            # poses: the rows k in ks of each trial, in (trial, k) order
+            rows = st[b][tr][:, ks]                                     # (nt, nk, n)
+            trial = np.repeat(tr, len(ks))
+            k = np.tile(ks, len(tr))
+            t_ns = ((trial * S + k) * dt_ns).astype(np.uint64)
+            flat = rows.reshape(-1, rows.shape[-1])
+            data = nav.cdr_stamped(t_ns, nav.pose_doubles(flat[:, scene.x], flat[:, scene.y],
+                                                          flat[:, scene.theta]))
+            seq = np.repeat(li, len(ks)) * len(ks) + np.tile(np.arange(len(ks)), len(tr))
+            out.append(Batch(channel=np.full(len(k), offset + 2 * b), log_time=t_ns,
+                             sequence=seq.astype(np.uint32), group=2 * trial,
+                             parts=[_binary(data)]))
+            # goals: the first row of each trial and every change
+            m = gmask[b][li]                                            # (nt, S1)
+            ti, kk = np.nonzero(m)
+            trial = tr[ti]
+            t_ns = ((trial * S + kk) * dt_ns).astype(np.uint64)
+            g = st[b][trial, kk]
+            data = nav.cdr_stamped(t_ns, nav.point_doubles(g[:, scene.goal_x],
+                                                           g[:, scene.goal_y]))
+            out.append(Batch(channel=np.full(len(kk), offset + 2 * b + 1), log_time=t_ns,
+                             sequence=gseq[b][li][ti, kk].astype(np.uint32), group=2 * trial,
+                             parts=[_binary(data)]))
+        return out
+
+    return channels, batches
 
 
 # ------------------------------------------------------------------ the writer
@@ -453,14 +529,30 @@ def write_file(fh: BinaryIO, channels: Sequence[ChannelSpec], batches: Iterable[
     return {"messages": n_msgs, "chunks": len(chunk_index)}
 
 
-def library_id(versions: dict[str, str]) -> str:
+def library_id(versions: dict[str, str], ros2: bool = False) -> str:
     from mcap.writer import LIBRARY_IDENTIFIER
-    return f"rewardlab/{versions.get('rewardlab', '?')} {LIBRARY_IDENTIFIER}"
+    out = f"rewardlab/{versions.get('rewardlab', '?')} {LIBRARY_IDENTIFIER}"
+    if ros2:
+        from mcap_ros2 import __version__
+        out += f" mcap-ros2-support/{__version__}"
+    return out
 
 
-def job_metadata(traj: Trajectories, ctx: JobContext) -> list[tuple[str, dict[str, str]]]:
+def job_metadata(traj: Trajectories, ctx: JobContext, scene: Any = None
+                 ) -> list[tuple[str, dict[str, str]]]:
     """The ``rewardlab`` metadata record: keys in a fixed order, values JSON text."""
     info = traj.info
+    nav: dict[str, str] = {}
+    if scene is not None:
+        from bench.logs import nav as nav_mod
+        T, S = traj.states.shape[1], traj.states.shape[2] - 1
+        every = nav_mod.stride(T if ctx.mode == "all" else 1, S)
+        nav = {"navigation": json.dumps({
+            "pose_channel": "/exp/NNN/pose", "goal_channel": "/exp/NNN/goal",
+            "frame_id": nav_mod.FRAME_ID, "pose_every_steps": every,
+            "goal": "first row of each logged trial and every change",
+            "arena_half": scene.half, "obstacles": [list(o) for o in scene.obstacles]},
+            sort_keys=True)}
     return [("rewardlab", {
         "grid": ctx.grid,
         "cell_key": ctx.key,
@@ -474,14 +566,23 @@ def job_metadata(traj: Trajectories, ctx: JobContext) -> list[tuple[str, dict[st
         "channels": "/exp/NNN/step (rewardlab.Step, one per stored step row), "
                     "/exp/NNN/learning (rewardlab.Trial, one per trial)",
         "versions": json.dumps(ctx.versions, sort_keys=True),
+        **nav,
     })]
 
 
 def write(path: Path, traj: Trajectories, ctx: JobContext) -> dict[str, int]:
     """Write the MCAP file of ``traj`` (the job's seeds) to ``path``."""
-    from bench.logs import pause_point
-    channels, blocks = json_sources(traj, ctx)
+    from bench.logs import nav, pause_point
+    scene = nav.scene_from_json(traj.info, ctx.cell_json)
+    extra_channels: list[ChannelSpec] = []
+    extra = None
+    if scene is not None:
+        extra_channels, extra = nav_sources(traj, ctx, scene, offset=2 * len(traj.seeds))
+    channels, blocks = json_sources(traj, ctx, extra)
+    # the profile stays "": the file mixes JSON channels with the ROS 2 (CDR) ones, and the
+    # ros2 profile requires every channel to be CDR
     with open(path, "wb") as fh:
-        return write_file(fh, channels, blocks(), job_metadata(traj, ctx),
-                          profile="", library=library_id(ctx.versions),
+        return write_file(fh, channels + extra_channels, blocks(),
+                          job_metadata(traj, ctx, scene), profile="",
+                          library=library_id(ctx.versions, ros2=scene is not None),
                           pause=lambda: pause_point("mcap"))

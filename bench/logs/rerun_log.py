@@ -64,9 +64,23 @@ def _stable_ids(app_id: str, node: Any, path: str = "root") -> None:
             _stable_ids(app_id, child, f"{path}/{i}")
 
 
-def blueprint(app_id: str, seeds: Sequence[int], selected: int) -> Any:
+def arena_view(selected: int, scene: Any) -> Any:
+    """The arena from above: walls, obstacles and the selected experiment's robot, heading,
+    goal and path (``Spatial2DView``; y points up through the flip of :data:`FLIP`)."""
+    import rerun.blueprint as rrb
+    e = exp_path(selected)
+    kw: dict[str, Any] = {}
+    if scene.half is not None:
+        r = scene.half + 0.1
+        kw["visual_bounds"] = rrb.VisualBounds2D(x_range=[-r, r], y_range=[-r, r])
+    return rrb.Spatial2DView(name=f"experiment {selected}: arena", origin="/",
+                             contents=["+ /arena/**", f"+ {e}/nav/**"], **kw)
+
+
+def blueprint(app_id: str, seeds: Sequence[int], selected: int, scene: Any = None) -> Any:
     """The default layout: the selected experiment's state, action and reward over time, and
-    the learning curves (return per trial) of every experiment in the file."""
+    the learning curves (return per trial) of every experiment in the file; with a navigation
+    scene (:mod:`bench.logs.nav`) the arena seen from above comes first."""
     import rerun.blueprint as rrb
     e = exp_path(selected)
     first, last = int(min(seeds)), int(max(seeds))
@@ -79,10 +93,92 @@ def blueprint(app_id: str, seeds: Sequence[int], selected: int) -> Any:
     curves = rrb.TimeSeriesView(
         name=f"learning curves: return per trial, experiments {first}-{last}", origin="/exp",
         contents=[f"+ {exp_path(s)}/learning/return" for s in seeds])
-    root = rrb.Horizontal(left, curves, column_shares=[3, 2], name="rewardlab")
+    if scene is None:
+        root = rrb.Horizontal(left, curves, column_shares=[3, 2], name="rewardlab")
+    else:
+        root = rrb.Horizontal(arena_view(selected, scene), left, curves,
+                              column_shares=[3, 2, 2], name="rewardlab")
     _stable_ids(app_id, root)
     return rrb.Blueprint(root, rrb.TimePanel(timeline="time", state="expanded"),
                          auto_layout=False, auto_views=False)
+
+
+# Rerun's 2-D views always draw y downwards (rerun-io/rerun#1387): a static mirror transform on
+# /arena and on every /exp/NNN/nav shows the arena with y up; the logged values are the
+# plant's own (x, y).
+FLIP = (1.0, -1.0, 1.0)
+WALL_COLOR, OBSTACLE_COLOR = (160, 160, 160), (200, 120, 60)
+ROBOT_COLOR, GOAL_COLOR, PATH_COLOR = (40, 120, 255), (40, 200, 80), (40, 120, 255, 140)
+ROBOT_RADIUS = 0.105   # the TurtleBot3 burger's footprint radius [m]
+
+
+def _circle(x: float, y: float, r: float, n: int = 48) -> np.ndarray:
+    a = np.linspace(0.0, 2 * np.pi, n + 1)
+    return np.column_stack([x + r * np.cos(a), y + r * np.sin(a)])
+
+
+def _log_scene(rec: Any, scene: Any) -> None:
+    """The arena, static: walls and obstacles as closed line strips (sent once per file)."""
+    import rerun as rr
+    rec.send_columns("/arena", indexes=[], columns=rr.Transform3D.columns(scale=[FLIP]))
+    if scene.half is not None:
+        h = scene.half
+        square = np.array([[-h, -h], [h, -h], [h, h], [-h, h], [-h, -h]])
+        rec.send_columns("/arena/walls", indexes=[], columns=rr.LineStrips2D.columns(
+            strips=[square], colors=[WALL_COLOR], radii=[0.02]).partition([1]))
+    if scene.obstacles:
+        n = len(scene.obstacles)
+        rec.send_columns("/arena/obstacles", indexes=[], columns=rr.LineStrips2D.columns(
+            strips=[_circle(*o) for o in scene.obstacles], colors=[OBSTACLE_COLOR] * n,
+            radii=[0.015] * n).partition([n]))
+
+
+def _log_nav(rec: Any, e: str, states: np.ndarray, trials: np.ndarray, S: int, dt_ns: int,
+             scene: Any) -> None:
+    """One experiment's robot (points + heading arrows at the pose rows), goal (at its first
+    row per trial and its changes) and path (one strip per trial, at the trial's first row)."""
+    import rerun as rr
+
+    from bench.logs import nav
+    every = nav.stride(len(trials), S)
+    ks = nav.pose_steps(S, every)
+    rec.send_columns(f"{e}/nav", indexes=[], columns=rr.Transform3D.columns(scale=[FLIP]))
+
+    def at(trial: np.ndarray, step: np.ndarray) -> list[Any]:
+        time = ((trial * S + step) * dt_ns).astype("timedelta64[ns]")
+        return [rr.TimeColumn("trial", sequence=trial), rr.TimeColumn("step", sequence=step),
+                rr.TimeColumn("time", duration=time)]
+
+    # (step, trial) order, as the scalar series (see write)
+    trial, step = np.tile(trials, len(ks)), np.repeat(ks, len(trials))
+    rows = states[trial, step]
+    xy = np.ascontiguousarray(rows[:, [scene.x, scene.y]])
+    th = rows[:, scene.theta]
+    rec.send_columns(f"{e}/nav/robot", indexes=[],
+                     columns=rr.Points2D.columns(radii=[ROBOT_RADIUS], colors=[ROBOT_COLOR]))
+    rec.send_columns(f"{e}/nav/robot", indexes=at(trial, step),
+                     columns=rr.Points2D.columns(positions=xy))
+    rec.send_columns(f"{e}/nav/heading", indexes=[],
+                     columns=rr.Arrows2D.columns(colors=[ROBOT_COLOR]))
+    rec.send_columns(f"{e}/nav/heading", indexes=at(trial, step), columns=rr.Arrows2D.columns(
+        origins=xy, vectors=2 * ROBOT_RADIUS * np.column_stack([np.cos(th), np.sin(th)])))
+
+    mask = nav.goal_rows(states[trials][..., scene.goal_x], states[trials][..., scene.goal_y])
+    ks_g, ti = np.nonzero(mask.T)  # (step, trial) order
+    gt = trials[ti]
+    g = states[gt, ks_g]
+    radius = scene.goal_radius if scene.goal_radius is not None else 0.05
+    rec.send_columns(f"{e}/nav/goal", indexes=[],
+                     columns=rr.Points2D.columns(radii=[radius], colors=[GOAL_COLOR]))
+    rec.send_columns(f"{e}/nav/goal", indexes=at(gt, ks_g), columns=rr.Points2D.columns(
+        positions=np.ascontiguousarray(g[:, [scene.goal_x, scene.goal_y]])))
+
+    kp = nav.path_steps(S, every)
+    strips = [np.ascontiguousarray(states[t][kp][:, [scene.x, scene.y]]) for t in trials]
+    rec.send_columns(f"{e}/nav/path", indexes=[],
+                     columns=rr.LineStrips2D.columns(colors=[PATH_COLOR], radii=[0.01]))
+    rec.send_columns(f"{e}/nav/path", indexes=at(trials, np.zeros_like(trials)),
+                     columns=rr.LineStrips2D.columns(strips=strips))
 
 
 @contextlib.contextmanager
@@ -115,6 +211,8 @@ def write(path: Path, traj: Trajectories, ctx: JobContext) -> None:
     trials = np.arange(T) if ctx.mode == "all" else np.array([T - 1])
     seeds = [int(s) for s in traj.seeds]
     app = application_id(ctx.grid, ctx.key, ctx.first, ctx.last)
+    from bench.logs import nav
+    scene = nav.scene_from_json(info, ctx.cell_json)
 
     # Rows go in (step, trial) order: the SDK sorts a chunk by its first timeline by name
     # ("step") unless it is sorted already, which would triple the cost of send_columns.
@@ -135,7 +233,7 @@ def write(path: Path, traj: Trajectories, ctx: JobContext) -> None:
                                  send_properties=False)
     try:
         with _no_log_time():
-            rec.save(path, default_blueprint=blueprint(app, seeds, seeds[0]))
+            rec.save(path, default_blueprint=blueprint(app, seeds, seeds[0], scene))
         # Properties go through the batcher: a flush after each keeps a fixed order.
         rec.send_recording_name(f"{ctx.grid} {ctx.label} seeds {ctx.first}-{ctx.last}")
         rec.flush()
@@ -147,6 +245,8 @@ def write(path: Path, traj: Trajectories, ctx: JobContext) -> None:
                                               dt=float(info["dt"]),
                                               trajectory_info=json.dumps(info, sort_keys=True)))
         rec.flush()
+        if scene is not None:
+            _log_scene(rec, scene)
 
         def series(entity: str, values: np.ndarray, indexes: list[Any], label: str) -> None:
             """``values``: (trials, steps) per step, (trials,) per trial."""
@@ -174,6 +274,8 @@ def write(path: Path, traj: Trajectories, ctx: JobContext) -> None:
                    f"experiment {seed} (discounted)")
             for name, value in traj.diagnostics.items():
                 series(f"{e}/learning/diag/{name}", value[b], at_trials, name)
+            if scene is not None:
+                _log_nav(rec, e, traj.states[b], trials, S, dt_ns, scene)
             if b == B // 2:
                 rec.flush()
                 pause_point("rrd")

@@ -48,7 +48,9 @@ def recordings(path: Path) -> list[Path]:
 
 def blueprint_file(rrd: Path, experiment: int) -> Path:
     """A ``.rbl`` that selects ``experiment`` in the recording ``rrd`` (same application id)."""
-    from bench.logs import rerun_log
+    import json
+
+    from bench.logs import nav, rerun_log
     from bench.store import read_cell
     m = NAME_RE.match(rrd.name)
     assert m is not None
@@ -58,7 +60,10 @@ def blueprint_file(rrd: Path, experiment: int) -> Path:
     folder = Path(tempfile.gettempdir()) / "rewardlab-view"
     folder.mkdir(parents=True, exist_ok=True)
     out = folder / f"{app}-exp-{experiment:06d}.rbl"
-    rerun_log.blueprint(app, list(range(first, last + 1)), experiment).save(app, out)
+    info_file = rrd.parent.parent / "trajectory_info.json"
+    info = json.loads(info_file.read_text()) if info_file.is_file() else {}
+    scene = nav.scene(info, record)
+    rerun_log.blueprint(app, list(range(first, last + 1)), experiment, scene).save(app, out)
     return out
 
 
