@@ -34,9 +34,9 @@ class ArraySpec:
         n = len(self.names)
         wrap = self.wrap or (False,) * n
         object.__setattr__(self, "wrap", tuple(bool(w) for w in wrap))
-        for field in ("units", "low", "high", "wrap"):
-            if len(getattr(self, field)) != n:
-                raise ContractError(f"ArraySpec {field} has {len(getattr(self, field))} "
+        for part in ("units", "low", "high", "wrap"):
+            if len(getattr(self, part)) != n:
+                raise ContractError(f"ArraySpec {part} has {len(getattr(self, part))} "
                                     f"entries for {n} names", "give one per column")
 
     @property

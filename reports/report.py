@@ -154,7 +154,7 @@ def _arm_figures(results: Path, grid: str, out: Path) -> list[tuple[str, str]]:
 
 
 def _commands(results: Path, grid: str, paper: str) -> list[str]:
-    return [f"pip install -c constraints.txt .", f"rewardlab run {grid} --out {results}",
+    return ["pip install -c constraints.txt .", f"rewardlab run {grid} --out {results}",
             f"rewardlab claims {paper} --results {results}",
             f"rewardlab report {results} --paper {paper} -o REPORT_DIR"]
 

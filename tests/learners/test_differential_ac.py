@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from bench import checks, registry
+from bench import checks
 from bench.errors import ConfigError
 from bench.seeding import Role, generators
 from bench.types import ArraySpec, Transition

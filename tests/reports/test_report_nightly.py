@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from bench import claims, store
+from bench import claims
 from bench.cli import main
 from bench.executor import run_grid
 from bench.grid import Grid
