@@ -18,9 +18,36 @@ from typing import Any
 
 import numpy as np
 
+from bench.errors import ContractError
 from bench.grid import ResolvedCell, build_plugins
 from bench.seeding import Role, generators
 from bench.types import Transition
+
+
+def _rows(value: Any, batch: int, what: str) -> np.ndarray:
+    """``value`` if it is a float64 (batch,) array, else ContractError naming ``what``.
+
+    Every plugin output is checked on every step: a wrong shape would otherwise be broadcast
+    into the stored arrays and look like data."""
+    if not isinstance(value, np.ndarray):
+        raise ContractError(f"{what} is a {type(value).__name__}, not a numpy array",
+                            "return np.ndarray")
+    if value.shape != (batch,):
+        raise ContractError(f"{what} has shape {value.shape}, expected {(batch,)}",
+                            "return one value per experiment (batch axis first)")
+    if value.dtype != np.float64:
+        raise ContractError(f"{what} has dtype {value.dtype}, expected float64",
+                            "compute in float64")
+    return value
+
+
+def _rows_dict(values: Any, batch: int, what: str) -> dict[str, np.ndarray]:
+    if not isinstance(values, dict):
+        raise ContractError(f"{what} is a {type(values).__name__}, not a dict of arrays",
+                            "return {name: (B,) array}")
+    for name, v in values.items():
+        _rows(v, batch, f"{what}[{name!r}]")
+    return values
 
 
 @dataclass
@@ -102,20 +129,24 @@ def run(cell: ResolvedCell, seeds: Sequence[int],
             safe = x.copy()
         learner.reset_trial(t, explore)
         states[active, t, 0] = x[active]
-        obs = observe(x) if observe else x
+        obs = ospec.validate(observe(x), B, "plant.observe") if observe else x
         diag_trial: dict[str, np.ndarray] = {}
         for k in range(S):
-            u = np.clip(learner.act(obs, explore), low, high)
+            u = np.clip(aspec.validate(learner.act(obs, explore), B, "learner.act"),
+                        low, high)
             if event_names:
                 x_next, ev = plant.step_events(x, u)
+                _rows_dict(ev, B, "plant.step_events events")
             else:
                 x_next, ev = plant.step(x, u), {}
-            r = reward(x, u, x_next, ev)
-            parts = reward.components(x, u, x_next, ev)
-            obs_next = observe(x_next) if observe else x_next
-            diag = learner.update(Transition(x=obs, u=u, reward=r, x_next=obs_next, step=k,
-                                             trial=t, explore=explore, active=active.copy(),
-                                             events=ev))
+            sspec.validate(x_next, B, "plant.step")
+            r = _rows(reward(x, u, x_next, ev), B, "reward")
+            parts = _rows_dict(reward.components(x, u, x_next, ev), B, "reward.components")
+            obs_next = ospec.validate(observe(x_next), B, "plant.observe") if observe \
+                else x_next
+            diag = _rows_dict(learner.update(Transition(
+                x=obs, u=u, reward=r, x_next=obs_next, step=k, trial=t, explore=explore,
+                active=active.copy(), events=ev)), B, "learner.update diagnostics")
             ok = np.isfinite(x_next).all(axis=1) & np.isfinite(u).all(axis=1) & np.isfinite(r)
             for v in diag.values():
                 ok &= np.isfinite(v)

@@ -7,6 +7,8 @@ from bench import registry, runner, store
 from bench.executor import Job, plan, run_grid
 from bench.grid import Grid, resolve_all
 from learners.uniform import UniformRandom
+from plants.arm import Arm
+from rewards.arm import Absolute
 
 GRID = """
 name = "rt"
@@ -76,10 +78,47 @@ class RaisingLearner(UniformRandom):
         raise RuntimeError("boom")
 
 
+class ColumnPlant(Arm):
+    """Returns x_{k+1} as (B, 1): numpy would broadcast it into the stored (B, 2) states."""
+
+    def step(self, x, u):
+        return super().step(x, u)[:, :1].copy()
+
+
+class Float32Reward(Absolute):
+    def __call__(self, x, u, x_next, events=None):
+        return super().__call__(x, u, x_next, events).astype(np.float32)
+
+
+class RowsLearner(UniformRandom):
+    def update(self, transition):
+        return {"bad": np.zeros((transition.x.shape[0], 1))}
+
+
 @pytest.fixture
 def fake_plugins(monkeypatch):
     monkeypatch.setitem(registry._cache, ("learner", "nan_test"), NanLearner)
     monkeypatch.setitem(registry._cache, ("learner", "raise_test"), RaisingLearner)
+    monkeypatch.setitem(registry._cache, ("plant", "column_test"), ColumnPlant)
+    monkeypatch.setitem(registry._cache, ("reward", "f32_test"), Float32Reward)
+    monkeypatch.setitem(registry._cache, ("learner", "rows_test"), RowsLearner)
+
+
+@pytest.mark.parametrize("axis, bad, message", [
+    ("plant.name", "column_test", "plant.step has shape (5, 1), expected (5, 2)"),
+    ("reward.name", "f32_test", "reward has dtype float32, expected float64"),
+    ("learner.name", "rows_test", "learner.update diagnostics['bad'] has shape (5, 1)"),
+])
+def test_a_plugin_output_of_the_wrong_shape_is_that_cells_error_record(fake_plugins, tmp_path,
+                                                                        axis, bad, message):
+    good = {"plant.name": "arm", "reward.name": "absolute", "learner.name": "random"}[axis]
+    text = GRID + f'[grid]\n{axis} = ["{bad}", "{good}"]\n'
+    summary = run_grid(Grid.parse(text), tmp_path, workers=1, progress="none")
+    broken, healthy = summary.cells
+    assert message in summary.errors[broken.key][0]["error"]
+    assert not list((tmp_path / "rt" / broken.key).glob("seeds/*.parquet"))
+    assert healthy.key not in summary.errors
+    assert store.completed_seeds(tmp_path / "rt" / healthy.key) == set(range(5))
 
 
 def test_diverged_seed_is_marked_and_stops_others_go_on(fake_plugins):
