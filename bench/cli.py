@@ -32,6 +32,16 @@ def _positive(text: str) -> int:
     return value
 
 
+def _non_negative(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a whole number") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, got {value}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="rewardlab", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -45,7 +55,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override the grid's number of experiments (seeds)")
     r.add_argument("--trials", type=_positive, default=None, help="override trials per experiment")
     r.add_argument("--steps", type=_positive, default=None, help="override steps per trial")
+    r.add_argument("--seed", type=_non_negative, default=None, metavar="N",
+                   help="override the grid's base seed (a second seed for the seed-stability "
+                        "check; both sets of results are kept)")
     r.add_argument("--force", action="store_true", help="recompute complete seeds too")
+    r.add_argument("--claims", action="store_true",
+                   help="run what the grid's paper claims need: every base seed of its claims "
+                        "file, with the claims file's number of experiments")
     r.add_argument("--progress", choices=("auto", "bar", "lines", "none"), default="auto")
     r.add_argument("--log", choices=("all", "final", "none"), default="all",
                    help="viewer logs (.rrd, .mcap) per job: every trial (all, the default), the "
@@ -64,13 +80,18 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--experiments", type=_positive, default=None)
     s.add_argument("--trials", type=_positive, default=None)
     s.add_argument("--steps", type=_positive, default=None)
+    s.add_argument("--seed", type=_non_negative, default=None, metavar="N")
+    vf = sub.add_parser("verify", help="check every stored file of a results folder against "
+                                       "its manifest (sha256), Parquet page checksums, logs")
+    vf.add_argument("results", help="a results folder, a grid folder OUT/<grid> or a cell folder")
     v = sub.add_parser("view", help="open a run's Rerun recordings in the Rerun viewer (or print "
                                     "the command when there is no display)")
     v.add_argument("path", metavar="RESULTS_DIR_OR_CELL",
                    help="a results folder, a grid folder OUT/<grid> or a cell folder")
     v.add_argument("--experiment", type=int, default=None, metavar="N",
                    help="show experiment (seed) N: its recordings, with a blueprint selecting it")
-    c = sub.add_parser("claims", help="check a paper's claims against stored results")
+    c = sub.add_parser("claims", help="check a paper's claims against stored results: three-way "
+                                      "verdicts under each base seed of its claims file")
     c.add_argument("paper", help="a paper folder under bench/papers (e.g. engel2014)")
     c.add_argument("--results", default="results", help="results folder (default: results)")
     c.add_argument("--grid", default=None,
@@ -78,6 +99,22 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--by", default=None, metavar="AXIS",
                    help="with --grid: check the claims once per value of this axis "
                         "(an ablation; prints a table, exit status 0)")
+    c.add_argument("--seed", type=_non_negative, action="append", default=None, metavar="N",
+                   help="evaluate under this base seed only (repeatable; default: the claims "
+                        "file's seeds)")
+    c.add_argument("--readings", action="store_true",
+                   help="each claim's verdict under every reading of the paper's definitions, "
+                        "from the stored results (exit status 0)")
+    c.add_argument("--sizes", action="store_true",
+                   help="per claim, the CI half-width at the stored n and the n a 'within' "
+                        "claim needs for a half-width of a quarter of its band (exit status 0)")
+    c.add_argument("--format", choices=("text", "json"), default="text",
+                   help="json: the table (claim, estimate, CI, band, verdict, n, recorded)")
+    c.add_argument("--record", action="store_true",
+                   help="write the verdicts, estimates and CIs into the claims file as its "
+                        "recorded expectations")
+    c.add_argument("--claims-file", default=None, metavar="PATH",
+                   help="use this claims file for PAPER (default: the paper folder's)")
     rp = sub.add_parser("report", help="an HTML + Markdown report from stored results")
     rp.add_argument("results", help="the results folder (as given to run --out)")
     rp.add_argument("--paper", default="engel2014")
@@ -99,24 +136,44 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _load_grid(args: argparse.Namespace):
     from bench.grid import Grid
-    return Grid.load(args.grid).with_overrides(args.experiments, args.trials, args.steps)
+    return Grid.load(args.grid).with_overrides(args.experiments, args.trials, args.steps,
+                                               getattr(args, "seed", None))
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from bench.executor import run_grid
     grid = _load_grid(args)
     if args.scheduler and args.executor != "dask":
         raise RewardlabError("--scheduler needs --executor dask", "add --executor dask")
+    runs = [grid]
+    if args.claims:
+        from bench import claims
+        if args.seed is not None or args.experiments is not None:
+            raise RewardlabError("--claims sets the base seeds and experiments itself",
+                                 "drop --seed/--experiments, or drop --claims")
+        papers = claims.for_grid(grid.name)
+        if not papers:
+            raise RewardlabError(f"no claims file checks grid '{grid.name}'",
+                                 f"papers with claims: {', '.join(claims.papers())}")
+        runs = claims.runs_for(grid, papers)
+    status = 0
+    for run in runs:
+        status = max(status, _run_one(run, args))
+    return status
+
+
+def _run_one(grid, args: argparse.Namespace) -> int:
+    from bench.executor import run_grid
     summary = run_grid(grid, Path(args.out), workers=args.workers, force=args.force,
                        progress=args.progress, log=args.log, rerun=not args.no_rerun,
                        mcap=not args.no_mcap, executor=args.executor, scheduler=args.scheduler)
     n_new = sum(len(v) for v in summary.computed.values())
     n_old = sum(summary.skipped.values())
+    seed = f" (base seed {grid.base_seed})"
     if n_new == 0 and not summary.failed:
-        print(f"{grid.name}: all {len(summary.cells)} cells complete "
+        print(f"{grid.name}{seed}: all {len(summary.cells)} cells complete "
               f"({n_old} experiments already stored), nothing to compute")
     else:
-        print(f"{grid.name}: computed {n_new} experiments, reused {n_old}, "
+        print(f"{grid.name}{seed}: computed {n_new} experiments, reused {n_old}, "
               f"in {summary.wall:.1f} s -> {Path(args.out) / grid.name}")
     for cell in summary.cells:
         errs = summary.errors.get(cell.key)
@@ -158,34 +215,57 @@ def cmd_show(args: argparse.Namespace) -> int:
             part = doc[sec]
             params = ", ".join(f"{k}={v}" for k, v in part["config"].items())
             print(f"      {sec} {part['name']} v{part['version']}: {params}")
+        print("      code " + ", ".join(f"{k} {v[:12]}" for k, v in doc["code"].items()))
     return 0
 
 
 def cmd_claims(args: argparse.Namespace) -> int:
+    import json
+
     from bench import claims
+    results = Path(args.results)
+    path = Path(args.claims_file) if args.claims_file else None
+    seeds = tuple(args.seed) if args.seed else None
     if args.by is not None:
         from bench import ablation
-        rows = ablation.claims_by_axis(args.paper, Path(args.results),
-                                       args.grid or claims.load_claims(args.paper).grid, args.by)
+        cf = claims.load_claims(args.paper, path)
+        rows = ablation.claims_by_axis(cf, results, args.grid or cf.grid, args.by)
         print(ablation.table(rows, args.by))
         return 0
-    claims_file, verdicts = claims.check(args.paper, Path(args.results), args.grid)
-    print(f"{claims_file.paper}: {claims_file.title}")
-    print(f"results: {Path(args.results) / (args.grid or claims_file.grid)}\n")
-    print(claims.table(verdicts))
-    notes = [v for v in verdicts if v.claim.status == "deviates" or not v.expected or v.detail]
-    for v in notes:
-        if v.claim.status == "deviates":
-            print(f"\n{v.claim.id} deviates: {v.claim.deviation}")
-        if v.detail:
-            print(f"{v.claim.id}: {v.detail}")
-    unexpected = [v.claim.id for v in verdicts if not v.expected]
-    if unexpected:
-        print(f"\nrewardlab: claims not as recorded: {', '.join(unexpected)} (a 'reproduces' "
-              "claim that fails, or a 'deviates' claim that holds again: update claims.toml)",
-              file=sys.stderr)
+    if args.readings:
+        cf = claims.load_claims(args.paper, path)
+        print(claims.readings_table(claims.under_readings(cf, results, seeds), cf))
+        return 0
+    check = claims.check(args.paper, results, args.grid, seeds, claims_file=path)
+    if args.sizes:
+        print(claims.sizes_table(check))
+        return 0
+    if args.format == "json":
+        print(json.dumps(claims.as_json(check), indent=2))
+    else:
+        print(claims.text_report(check, results))
+    if args.record:
+        written = claims.record(check, path)
+        print(f"recorded {len(check.results)} claims in {written}", file=sys.stderr)
+        return 0
+    if check.unexpected and args.grid is None:
+        ids = [r.claim.id for r in check.results if not r.as_recorded]
+        print(f"rewardlab: {len(ids)} claim(s) not as recorded ({', '.join(ids)}): see "
+              f"'as recorded' above; if the change is intended, rewardlab claims {args.paper} "
+              "--record", file=sys.stderr)
         return 1
     return 0
+
+
+def cmd_verify(args: argparse.Namespace) -> int:
+    from bench.verify import verify
+    report = verify(Path(args.results))
+    for path, why in report.problems:
+        print(f"damaged: {path}: {why}")
+    print(f"verify: {report.files} recorded files in {report.cells} cells checked, "
+          f"{len(report.problems)} problem(s)" + ("" if report.ok else
+                                                  "; rerun the grid to repair them"))
+    return 0 if report.ok else 1
 
 
 def cmd_view(args: argparse.Namespace) -> int:
@@ -239,7 +319,8 @@ def cmd_nightly(args: argparse.Namespace) -> int:
 
 
 COMMANDS = {"run": cmd_run, "list": cmd_list, "show": cmd_show, "claims": cmd_claims,
-            "report": cmd_report, "nightly": cmd_nightly, "view": cmd_view}
+            "report": cmd_report, "nightly": cmd_nightly, "view": cmd_view,
+            "verify": cmd_verify}
 
 
 def main(argv: list[str] | None = None) -> int:

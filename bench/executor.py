@@ -12,6 +12,7 @@ import heapq
 import math
 import multiprocessing as mp
 import os
+import sys
 import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
@@ -150,7 +151,12 @@ def prepare(grid: Grid, out: Path, force: bool) -> tuple[list[ResolvedCell], dic
         if folder.exists():
             if (folder / "cell.json").exists():
                 store.read_cell(folder)
-            done = store.completed_seeds(folder, check=True)
+            if not force:
+                scan = store.scan_seeds(folder, verify=True)
+                done = scan.complete
+                for path, why in scan.damaged:
+                    print(f"rewardlab: warning: results file {path} is damaged ({why}); "
+                          f"recomputing its seed", file=sys.stderr)
         if force:
             done = set()
         missing[i] = [s for s in seeds if s not in done]
@@ -209,6 +215,7 @@ def run_grid(grid: Grid, out: Path, workers: int | None = None, force: bool = Fa
             summary.computed.setdefault(cell.key, []).extend(written)
         per_cell_left[outcome.job.cell] -= len(outcome.job.seeds)
         store.write_meta(folder, {**provenance, "grid": grid.name, "key": cell.key,
+                                  "code": cell.document["code"],
                                   "wall_time_s": round(walls[outcome.job.cell], 3),
                                   "seeds_computed": sorted(summary.computed.get(cell.key, [])),
                                   "workers": workers,

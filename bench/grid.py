@@ -40,7 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from bench import config as cfg
-from bench import registry
+from bench import fingerprint, registry
 from bench.errors import GridError, RewardlabError, did_you_mean
 
 PAPERS = Path(__file__).parent / "papers"
@@ -251,16 +251,24 @@ class Grid:
                    continuing=flags["continuing"], greedy_final=flags["greedy_final"],
                    sections=sections, axes=tuple(axes), source=text, path=path)
 
-    def with_overrides(self, experiments: int | None = None,
-                       trials: int | None = None, steps: int | None = None) -> Grid:
+    def with_overrides(self, experiments: int | None = None, trials: int | None = None,
+                       steps: int | None = None, seed: int | None = None) -> Grid:
+        """The grid with counts or the base seed replaced (``rewardlab run --seed N``: the
+        seed-stability check runs a grid under a second base seed; the seed is in every cell's
+        key, so both sets of results live side by side)."""
         import dataclasses
-        changes = {}
+        changes: dict[str, int] = {}
         for key, value in (("experiments", experiments), ("trials", trials), ("steps", steps)):
             if value is not None:
                 if value <= 0:
                     raise GridError(f"--{key} must be positive, got {value}",
                                     f"give --{key} 1 or more")
                 changes[key] = value
+        if seed is not None:
+            if seed < 0:
+                raise GridError(f"--seed must be a non-negative integer, got {seed}",
+                                "give --seed 0 or another whole number")
+            changes["base_seed"] = seed
         return dataclasses.replace(self, **changes)
 
     def cells(self) -> list[Cell]:
@@ -332,8 +340,15 @@ def build_plugins(document: dict[str, Any]) -> tuple[dict[str, type], dict[str, 
 
 
 def resolve(grid: Grid, cell: Cell) -> ResolvedCell:
-    """Resolve one cell: load its plugins, fill defaults, compute its key."""
+    """Resolve one cell: load its plugins, fill defaults, compute its key.
+
+    The key covers the configuration (plugin names, VERSIONs, every parameter, the schedule and
+    base seed) and the code (``document["code"]``: fingerprints of each plugin's modules and of
+    the harness modules on the computation path, :mod:`bench.fingerprint`), so changing a
+    formula without bumping VERSION recomputes the cells it affects, and restoring it finds the
+    old results again."""
     document: dict[str, Any] = {}
+    code: dict[str, str] = {}
     for sec in SECTIONS:
         params = dict(cell.sections[sec])
         name = params.pop("name")
@@ -343,7 +358,10 @@ def resolve(grid: Grid, cell: Cell) -> ResolvedCell:
         config = cfg.build(klass.Config, params, f"{sec} {name}")
         document[sec] = {"name": name, "version": str(klass.VERSION),
                          "config": cfg.to_dict(config)}
+        code[sec] = fingerprint.of_plugin(klass, config)
+    code["harness"] = fingerprint.of_harness()
     document["schedule"] = grid.schedule
+    document["code"] = code
     canonical = cfg.canonical_json(document)
     digest = hashlib.sha256(canonical.encode("ascii")).hexdigest()
     return ResolvedCell(grid=grid.name, axes=cell.axes, document=document,

@@ -75,20 +75,24 @@ def learning_curve(returns: np.ndarray, valid: np.ndarray | None = None) -> np.n
     return valid_rows(returns, valid, "learning curve").mean(axis=0)
 
 
-def normalise_curve(curve: np.ndarray) -> np.ndarray:
+def normalise_curve(curve: np.ndarray, exclude_first: bool = False) -> np.ndarray:
     """The curve mapped to [0, 1] by (R̄ − min) / (max − min) (Appendix A, Figs. 6 and 7).
 
     Appendix A says the sequence "is normalized so that the maximum value of this sequence is 1";
-    the returns are negative, so dividing by the maximum cannot give 1, and Figs. 6 and 7 show
-    the range [0, 1]: we read it as min–max normalisation. The rise time (A.5) does not depend on
-    this choice (it is invariant to any increasing affine map); the settling band ε R̄_f (A.3)
-    does. A flat or non-finite curve has no normalisation and raises :class:`MetricError`.
+    the returns are negative, so dividing by the maximum cannot give 1, and Sec. 5 and Figs. 6
+    and 7 say and show the range [0, 1]: we read it as min–max normalisation. The rise time
+    (A.5) does not depend on this choice (it is invariant to any increasing affine map); the
+    settling band ε R̄_f (A.3) does. ``exclude_first`` takes the min and max over trials 2 … N
+    only (the first trial of an untrained learner can dwarf the rest); trial 1 then maps below
+    0. A flat or non-finite curve has no normalisation and raises :class:`MetricError`.
     """
     curve = np.asarray(curve, dtype=np.float64)
-    if curve.ndim != 1 or curve.size == 0 or not np.isfinite(curve).all():
+    if curve.ndim != 1 or curve.size < (2 if exclude_first else 1) or \
+            not np.isfinite(curve).all():
         raise MetricError("normalise_curve needs a finite 1-D curve",
                           "average finite experiments with learning_curve first")
-    low, high = curve.min(), curve.max()
+    ref = curve[1:] if exclude_first else curve
+    low, high = ref.min(), ref.max()
     if high == low:
         raise MetricError("flat curve: (R − min)/(max − min) is undefined",
                           "a constant learning curve has no settling or rise time")
@@ -119,14 +123,15 @@ def learning_settling_time(norm_curve: np.ndarray, trial_duration: float, c: int
 
     ``arg max_j`` is read as the *last* trial j (1-based) outside the ε band around R̄_f of
     Eq. (A.2): the curve "enters and remains within" the band after it, and T_t · j is the time
-    at the end of trial j. The band is relative to R̄_f, so pass a normalised curve (R̄_f > 0);
-    c = 25 and ε = 0.05 are the paper's values.
+    at the end of trial j. The band's half-width is ε |R̄_f|: on a normalised curve (R̄_f > 0)
+    that is Eq. (A.3) as written; on the raw (negative) returns it is the reading "ε times the
+    size of the final return". c = 25 and ε = 0.05 are the paper's values.
     """
     curve = np.asarray(norm_curve, dtype=np.float64)
     if not np.isfinite(curve).all():
         raise MetricError("learning_settling_time needs a finite curve", "normalise it first")
     r_f = final_value(curve, c)
-    outside = np.flatnonzero(np.abs(r_f - curve) >= eps * r_f)
+    outside = np.flatnonzero(np.abs(r_f - curve) >= eps * abs(r_f))
     trial = int(outside[-1]) + 1 if outside.size else 0
     if trial == curve.size:
         return SettlingTime(time=float("nan"), trial=trial, settled=False)

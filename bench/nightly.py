@@ -6,17 +6,24 @@ Layout under ``--out DIR``::
     DIR/<date>/summary.json      what this night measured (claims, per-cell metrics with CIs)
     DIR/<date>/<paper>/          the report of each paper whose grid ran (report.html, .md, PNGs)
 
-A regression is a claim whose verdict changed since the previous night, or a metric of an
-unchanged cell whose 95 % CI no longer overlaps the previous night's; cells whose configuration
-changed (same axis values, another key) are listed as changed, not compared. Regressions, and claims that disagree with their
-recorded status, make the command exit 1.
+A paper's grid runs under every base seed of its claims file, with at least the claims file's
+number of experiments, so its claims are checked as ``rewardlab claims`` checks them.
+
+A regression is a claim whose verdict (reproduces / deviates / inconclusive / seed-sensitive)
+changed since the previous night, or a metric of an unchanged cell whose 95 % CI no longer
+overlaps the previous night's. Cells whose key changed (same axis values) are listed, not
+compared: "code changed" when only the code fingerprints of the cell changed (a formula edited,
+the harness changed), "configuration changed" when its parameters, versions or schedule did.
+Regressions, and claims that are not as recorded in their claims file, make the command exit 1.
 """
 
 from __future__ import annotations
 
 import datetime as dt
+import hashlib
 import json
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -30,32 +37,51 @@ from bench.seeding import Role, generator
 LAST_TRIALS = 25
 
 
+def _digest(document: dict[str, Any]) -> str:
+    from bench.config import canonical_json
+    return hashlib.sha256(canonical_json(document).encode("ascii")).hexdigest()[:16]
+
+
 def cell_metrics(results: Path, grid: str, base_seed: int) -> dict[str, dict[str, Any]]:
-    """Key metrics of every cell (any plant): the mean return over the last trials, with CI."""
+    """Key metrics of every cell (any plant) under ``base_seed``: the mean return over the last
+    trials, with CI; the digests of the cell's configuration and of its code."""
     out = {}
-    for entry in store.read_index(results, grid):
+    for entry in store.read_index(results, grid, base_seed):
         folder = store.grid_dir(results, grid) / entry["key"]
         trials = store.load_trials(folder)
         if trials.empty:
             continue
+        document = store.read_cell(folder)["document"]
+        config = {k: v for k, v in document.items() if k != "code"}
         last = trials[trials["trial"] >= trials["trial"].max() - LAST_TRIALS + 1]
         per_seed = last.groupby("seed")["return"].mean()
         values = per_seed[np.isfinite(per_seed)].to_numpy()
         metric: dict[str, Any] = {"label": entry["label"], "key": entry["key"],
+                                  "config": _digest(config),
+                                  "code": _digest(document.get("code", {})),
                                   "experiments": int(per_seed.size)}
         if values.size >= 2:
-            iv = stats.bootstrap_ci(values, generator(base_seed, 0, Role.STATISTICS), n_resamples=2000)
+            iv = stats.bootstrap_ci(values, generator(base_seed, 0, Role.STATISTICS),
+                                    n_resamples=2000)
             metric["final_return"] = [iv.estimate, iv.low, iv.high]
         out[entry["label"]] = metric
     return out
 
 
 def _previous(out: Path, date: str) -> tuple[str, dict[str, Any]] | None:
-    nights = sorted(p.parent.name for p in out.glob("*/summary.json") if p.parent.name <= date)
-    if not nights:
-        return None
-    name = nights[-1]
-    return name, json.loads((out / name / "summary.json").read_text())
+    """The latest earlier night whose summary reads (an unreadable one is skipped)."""
+    nights = sorted((p.parent.name for p in out.glob("*/summary.json")
+                     if p.parent.name <= date), reverse=True)
+    for name in nights:
+        try:
+            doc = json.loads((out / name / "summary.json").read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, ValueError):
+            print(f"rewardlab: warning: the summary of night {name} is unreadable; "
+                  "comparing with an earlier night", file=sys.stderr)
+            continue
+        if isinstance(doc, dict):
+            return name, doc
+    return None
 
 
 def _overlap(a: list[float], b: list[float]) -> bool:
@@ -68,9 +94,9 @@ def compare(previous: dict[str, Any], current: dict[str, Any]) -> tuple[list[str
     for paper, now in current["claims"].items():
         before = previous.get("claims", {}).get(paper, {})
         for cid, v in now.items():
-            if cid in before and before[cid]["holds"] != v["holds"]:
-                regressions.append(f"claim {paper}/{cid}: {'holds' if before[cid]['holds'] else 'fails'}"
-                                   f" -> {'holds' if v['holds'] else 'fails'} ({v['ours']})")
+            old = before.get(cid, {}).get("verdict")
+            if old is not None and old != v["verdict"]:
+                regressions.append(f"claim {paper}/{cid}: {old} -> {v['verdict']}")
     for grid, cells in current["metrics"].items():
         before = previous.get("metrics", {}).get(grid, {})
         for label, m in cells.items():
@@ -78,9 +104,10 @@ def compare(previous: dict[str, Any], current: dict[str, Any]) -> tuple[list[str
             if old is None:
                 continue
             if old["key"] != m["key"]:
-                # Not like for like: a changed configuration is reported, not a regression.
-                changed.append(f"{grid} [{label}]: configuration changed "
-                               f"({old['key']} -> {m['key']})")
+                # Not like for like: a changed cell is reported, not a regression.
+                what = ("code changed" if old.get("config") == m.get("config")
+                        else "configuration changed")
+                changed.append(f"{grid} [{label}]: {what} ({old['key']} -> {m['key']})")
                 continue
             if "final_return" in m and "final_return" in old and not _overlap(
                     m["final_return"], old["final_return"]):
@@ -104,31 +131,43 @@ def nightly(grids: list[str], out: Path, force: bool = False, date: str | None =
     summary: dict[str, Any] = {"date": date, "grids": {}, "claims": {}, "metrics": {},
                                "reports": {}}
     failed = False
+    papers = [claims.load_claims(p.parent.name, (claims_files or {}).get(p.parent.name))
+              for p in sorted(claims.PAPERS.glob("*/claims.toml"))]
     for grid in loaded:
-        run = run_grid(grid, results, workers=workers, force=force, progress=progress, log=log)
-        failed |= run.failed
-        summary["grids"][grid.name] = {
-            "computed": {k: len(v) for k, v in run.computed.items()},
-            "reused": run.skipped, "errors": {k: len(v) for k, v in run.errors.items()}}
+        mine = [cf for cf in papers if cf.grid == grid.name]
+        computed: dict[str, int] = {}
+        reused: dict[str, int] = {}
+        errors: dict[str, int] = {}
+        for variant in claims.runs_for(grid, mine):
+            run = run_grid(variant, results, workers=workers, force=force, progress=progress,
+                           log=log)
+            failed |= run.failed
+            for k, v in run.computed.items():
+                computed[k] = computed.get(k, 0) + len(v)
+            for k, v in run.skipped.items():
+                reused[k] = reused.get(k, 0) + v
+            for k, v in run.errors.items():
+                errors[k] = errors.get(k, 0) + len(v)
+        summary["grids"][grid.name] = {"computed": computed, "reused": reused, "errors": errors}
         summary["metrics"][grid.name] = cell_metrics(results, grid.name, grid.base_seed)
-        for paper_dir in sorted(p.parent for p in claims.PAPERS.glob("*/claims.toml")):
-            paper = paper_dir.name
-            cf = claims.load_claims(paper, (claims_files or {}).get(paper))
-            if cf.grid != grid.name:
-                continue
-            verdicts = claims.evaluate(cf, claims.cells_for(cf, results, grid.name))
-            summary["claims"][paper] = {
-                v.claim.id: {"holds": v.holds, "expected": v.expected, "status": v.claim.status,
-                             "ours": v.ours, "ci": v.ci} for v in verdicts}
-            if paper in REPORTED:
-                build(results, paper, night / paper)
-                summary["reports"][paper] = str(night / paper / "report.html")
+        for cf in mine:
+            check = claims.check_loaded(cf, results)
+            summary["claims"][cf.paper] = {
+                r.claim.id: {"verdict": r.verdict, "as_recorded": r.as_recorded,
+                             "recorded": (r.claim.recorded or {}).get("verdict"),
+                             "problems": r.problems,
+                             "by_seed": {str(s): {"verdict": v.verdict, "ours": v.ours,
+                                                  "ci": v.ci, "n": v.n}
+                                         for s, v in r.by_seed.items()}}
+                for r in check.results}
+            if cf.paper in REPORTED:
+                build(results, cf.paper, night / cf.paper)
+                summary["reports"][cf.paper] = str(night / cf.paper / "report.html")
     prev = _previous(out, date)
     regressions, changed = compare(prev[1], summary) if prev else ([], [])
-    unexpected = [f"claim {p}/{cid}: status {v['status']} but it "
-                  f"{'holds' if v['holds'] else 'fails'}"
+    unexpected = [f"claim {p}/{cid}: not as recorded: {'; '.join(v['problems'])}"
                   for p, cs in summary["claims"].items() for cid, v in cs.items()
-                  if not v["expected"]]
+                  if not v["as_recorded"]]
     summary.update(previous=prev[0] if prev else None, regressions=regressions, changed=changed,
                    unexpected=unexpected, failed_jobs=failed)
     atomic.write_text(night / "summary.json", json.dumps(summary, indent=2, default=_json) + "\n")

@@ -145,16 +145,19 @@ def curve_statistic_ci(returns: np.ndarray, fn: Callable[[np.ndarray], float],
     Resamples the experiments (rows of ``returns`` (E, T), with replacement), averages each
     resample into a curve (T,) and applies ``fn`` to it, e.g.
     ``lambda c: learning_settling_time(normalise_curve(c), 2.0).time``. ``fn`` returns NaN where
-    the statistic is undefined (not settled, a level never reached); the interval is then taken
-    over the resamples where it is defined, and ``defined_share`` says how many those are (a
-    low share means the statistic is "n.a.", like the square-root reward in Table 2; the
-    interval is conditional on being defined).
+    the statistic is undefined, and +inf where it is censored late (a curve that never settles
+    is later than any time). The interval is taken over the resamples where ``fn`` is defined
+    and ``defined_share`` says how many those are (a low share means the statistic is "n.a.",
+    like the square-root reward in Table 2; the interval is then conditional on being defined).
+    An interval end is +inf when more than its tail of the resamples are censored.
 
     This is a plain percentile bootstrap drawn with ``rng.integers``, not scipy.stats.bootstrap:
-    the statistic is a step function of the curve (multiples of T_t), may be undefined on some
-    resamples, and is not a statistic of independent per-experiment values, which rules out
-    BCa's jackknife and scipy's NaN handling; the percentile method over the defined resamples
-    is transparent. ``valid`` (E,) selects experiments as in :func:`bench.metrics.learning_curve`.
+    the statistic is a step function of the curve (multiples of T_t), may be undefined or
+    censored on some resamples, and is not a statistic of independent per-experiment values,
+    which rules out BCa's jackknife and scipy's NaN handling. The ends are order statistics of
+    the resamples (the lower end rounded down, the upper up: never an interpolation between
+    two resamples, which would be meaningless for censored values). ``valid`` (E,) selects
+    experiments as in :func:`bench.metrics.learning_curve`.
     """
     rows = valid_rows(returns, valid, "curve_statistic_ci")
     e = rows.shape[0]
@@ -165,9 +168,11 @@ def curve_statistic_ci(returns: np.ndarray, fn: Callable[[np.ndarray], float],
     counts = np.bincount(flat, minlength=n_resamples * e).reshape(n_resamples, e)
     curves = counts @ rows / e
     values = np.array([fn(curve) for curve in curves], dtype=np.float64)
-    defined = np.isfinite(values)
+    defined = ~np.isnan(values)
     if not defined.any():
         return CurveInterval(estimate, float("nan"), float("nan"), 0.0)
     alpha = 100.0 * (1.0 - confidence) / 2.0
-    low, high = np.percentile(values[defined], [alpha, 100.0 - alpha])
+    kept = values[defined]
+    low = np.percentile(kept, alpha, method="lower")
+    high = np.percentile(kept, 100.0 - alpha, method="higher")
     return CurveInterval(estimate, float(low), float(high), float(defined.mean()))

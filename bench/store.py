@@ -8,19 +8,28 @@
     OUT/<grid>/<key>/meta.json                 versions, git commit, platform, wall time
     OUT/<grid>/<key>/seeds/seed-000007.steps.parquet    every step of every trial (and events)
     OUT/<grid>/<key>/seeds/seed-000007.trials.parquet   one record per trial
+    OUT/<grid>/<key>/manifest.json             sha256 and size of every results and log file
     OUT/<grid>/<key>/errors.json               error records of failed jobs, if any
 
-A seed is complete when its ``trials`` file exists (written after its ``steps`` file); both are
-written under a temporary name and renamed. Step rows run k = 0 … steps per trial: ``state.*``
-is x_k, ``action.*`` is u_k and ``reward`` is r_{k+1}; the last row of a trial (k = steps)
-holds x_N with NaN action and reward.
+Integrity. Parquet files are written with page checksums and read with their verification, and
+each file's sha256 and size go into the cell's ``manifest.json`` once the file is under its final
+name (written to a temporary name, then renamed). A seed is complete when both of its files are
+in the manifest and present; the manifest entry is the commit point, so a seed whose files were
+written but not recorded (a kill in between) is recomputed. Every read checks the file against
+its manifest entry: a damaged file is a one-line :class:`ResultsError` naming it for readers, and
+``rewardlab run`` recomputes it (:func:`scan_seeds`).
+
+Step rows run k = 0 … steps per trial: ``state.*`` is x_k, ``action.*`` is u_k and ``reward`` is
+r_{k+1}; the last row of a trial (k = steps) holds x_N with NaN action and reward.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 from collections.abc import Iterable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +44,11 @@ from bench.grid import ResolvedCell
 from bench.runner import Trajectories
 
 SEED_RE = re.compile(r"^seed-(\d{6})\.trials\.parquet$")
+MANIFEST = "manifest.json"
+WRITE_OPTIONS = dict(compression="zstd", use_dictionary=False, write_statistics=True,
+                     store_schema=False, write_page_checksum=True)
+"""Fixed writer options and no pandas metadata: same arrays -> same bytes; page checksums so
+that a flipped byte inside a data page is caught by the reader even without the manifest."""
 
 
 def grid_dir(out: Path, grid: str) -> Path:
@@ -77,30 +91,151 @@ def prepare_cell(out: Path, cell: ResolvedCell) -> Path:
     return folder
 
 
+# ---------------------------------------------------------------- manifest
+
+def sha256_bytes(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def read_manifest(folder: Path, strict: bool = True) -> dict[str, dict[str, Any]]:
+    """relative path -> {"sha256", "bytes"} of a cell's recorded files ({} if none yet).
+
+    A corrupt manifest raises :class:`ResultsError` when ``strict``; otherwise it counts as empty
+    (``rewardlab run`` then recomputes the cell's seeds rather than trust unrecorded files)."""
+    path = Path(folder) / MANIFEST
+    if not path.exists():
+        return {}
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        files = doc["files"]
+        if not isinstance(files, dict) or not all(
+                isinstance(v, dict) and isinstance(v.get("sha256"), str)
+                and isinstance(v.get("bytes"), int) for v in files.values()):
+            raise ValueError("bad entries")
+    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError):
+        if strict:
+            raise ResultsError(f"results file {path} is corrupt", "rerun the grid to rebuild "
+                               "it (rewardlab run recomputes the cell's seeds)") from None
+        return {}
+    return files
+
+
+def _write_manifest(folder: Path, files: dict[str, dict[str, Any]]) -> None:
+    atomic.write_text(Path(folder) / MANIFEST,
+                      json.dumps({"files": dict(sorted(files.items()))}, indent=1) + "\n")
+
+
+def _rel(folder: Path, path: Path) -> str:
+    return Path(path).relative_to(folder).as_posix()
+
+
+def record_files(folder: Path, entries: dict[Path, tuple[str, int]]) -> None:
+    """Add files (under their final names) to the cell's manifest: path -> (sha256, bytes)."""
+    folder = Path(folder)
+    files = read_manifest(folder, strict=False)
+    for path, (digest, size) in entries.items():
+        files[_rel(folder, path)] = {"sha256": digest, "bytes": int(size)}
+    _write_manifest(folder, files)
+
+
+def record_paths(folder: Path, paths: Iterable[Path]) -> None:
+    """Hash files already written (logs) and add them to the manifest."""
+    record_files(folder, {Path(p): (sha256_file(p), Path(p).stat().st_size) for p in paths})
+
+
+def forget_files(folder: Path, paths: Iterable[Path]) -> None:
+    """Drop deleted files from the manifest."""
+    folder = Path(folder)
+    files = read_manifest(folder, strict=False)
+    rels = [_rel(folder, p) for p in paths]
+    if any(r in files for r in rels):
+        for r in rels:
+            files.pop(r, None)
+        _write_manifest(folder, files)
+
+
+def check_file(folder: Path, path: Path, manifest: dict[str, dict[str, Any]]) -> str | None:
+    """Why ``path`` does not match its manifest entry (None if it does)."""
+    entry = manifest.get(_rel(Path(folder), path))
+    if entry is None:
+        return "not recorded in the manifest (an interrupted write)"
+    try:
+        size = Path(path).stat().st_size
+    except OSError:
+        return "missing"
+    if size != entry["bytes"]:
+        return f"size {size} bytes, recorded {entry['bytes']}"
+    if sha256_file(path) != entry["sha256"]:
+        return "sha256 differs from the manifest"
+    return None
+
+
+def read_verified(folder: Path, path: Path,
+                  manifest: dict[str, dict[str, Any]] | None = None) -> bytes:
+    """The bytes of a recorded file, checked against its manifest entry (ResultsError if not)."""
+    folder = Path(folder)
+    manifest = read_manifest(folder) if manifest is None else manifest
+    entry = manifest.get(_rel(folder, path))
+    if entry is None:
+        raise ResultsError(f"results file {path} is not recorded in {folder / MANIFEST} "
+                           "(an interrupted write)", "rerun the grid (rewardlab run) to "
+                           "recompute it")
+    try:
+        data = Path(path).read_bytes()
+    except OSError:
+        raise ResultsError(f"results file {path} is missing",
+                           "rerun the grid (rewardlab run) to recompute it") from None
+    if len(data) != entry["bytes"] or sha256_bytes(data) != entry["sha256"]:
+        raise ResultsError(f"results file {path} is damaged (sha256 differs from the manifest)",
+                           "rerun the grid (rewardlab run) to recompute it")
+    return data
+
+
+@dataclass
+class SeedScan:
+    """The seeds of a cell folder: complete ones, and files found damaged (path, why)."""
+
+    complete: set[int] = field(default_factory=set)
+    damaged: list[tuple[Path, str]] = field(default_factory=list)
+
+
+def scan_seeds(folder: Path, verify: bool = True) -> SeedScan:
+    """Complete seeds: both files recorded in the manifest and present; with ``verify`` each
+    file's size and sha256 are checked and a mismatch puts the seed among the damaged (to be
+    recomputed by ``run``)."""
+    folder = Path(folder)
+    scan = SeedScan()
+    manifest = read_manifest(folder, strict=False)
+    seeds = {int(m.group(1)) for rel in manifest
+             if (m := SEED_RE.match(rel.rpartition("/")[2])) and rel.startswith("seeds/")}
+    for seed in sorted(seeds):
+        paths = seed_paths(folder, seed)
+        problems = []
+        for p in paths:
+            if verify:
+                why = check_file(folder, p, manifest)
+            else:
+                why = None if _rel(folder, p) in manifest and p.exists() else "missing"
+            if why is not None:
+                problems.append((p, why))
+        if not problems:
+            scan.complete.add(seed)
+        elif verify:
+            scan.damaged += [(p, why) for p, why in problems if why != "missing"]
+    return scan
+
+
 def completed_seeds(folder: Path, check: bool = True) -> set[int]:
-    """Seeds with complete results in a cell folder; ``check`` reads each file's footer."""
-    done = set()
-    seeds_dir = folder / "seeds"
-    if not seeds_dir.is_dir():
-        return done
-    for p in seeds_dir.iterdir():
-        m = SEED_RE.match(p.name)
-        if not m:
-            continue
-        seed = int(m.group(1))
-        steps, trials = seed_paths(folder, seed)
-        if not steps.exists():
-            raise ResultsError(f"results of seed {seed} in {folder} lack {steps.name}",
-                               "delete the seed's files, or rerun with --force")
-        if check:
-            for f in (steps, trials):
-                try:
-                    pq.read_metadata(f)
-                except Exception:
-                    raise ResultsError(f"results file {f} is corrupt (not readable Parquet)",
-                                       "delete it, or rerun with --force") from None
-        done.add(seed)
-    return done
+    """Seeds with complete results in a cell folder; ``check`` verifies each file's sha256."""
+    return scan_seeds(folder, verify=check).complete
 
 
 def _step_table(traj: Trajectories, row: int) -> pa.Table:
@@ -145,24 +280,28 @@ def _trial_table(traj: Trajectories, row: int) -> pa.Table:
     return pa.table(cols)
 
 
-def _write_parquet(path: Path, table: pa.Table) -> None:
-    # Fixed writer options and no pandas metadata: same arrays -> same bytes.
-    atomic.write_with(path, lambda tmp: pq.write_table(
-        table, tmp, compression="zstd", use_dictionary=False, write_statistics=True,
-        store_schema=False))
+def _parquet_bytes(table: pa.Table) -> bytes:
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink, **WRITE_OPTIONS)
+    return sink.getvalue().to_pybytes()
 
 
 def write_seeds(folder: Path, traj: Trajectories) -> list[int]:
-    """Write each seed's step and trial records; returns the seeds written."""
+    """Write each seed's step and trial records, then record them in the manifest (the commit
+    point of the seeds); returns the seeds written."""
     written = []
     info_path = folder / "trajectory_info.json"
     if not info_path.exists():
         atomic.write_text(info_path, canonical_json(traj.info) + "\n")
+    entries: dict[Path, tuple[str, int]] = {}
     for row, seed in enumerate(traj.seeds):
         steps, trials = seed_paths(folder, int(seed))
-        _write_parquet(steps, _step_table(traj, row))
-        _write_parquet(trials, _trial_table(traj, row))
+        for path, table in ((steps, _step_table(traj, row)), (trials, _trial_table(traj, row))):
+            data = _parquet_bytes(table)
+            atomic.write_bytes(path, data)
+            entries[path] = (sha256_bytes(data), len(data))
         written.append(int(seed))
+    record_files(folder, entries)
     return written
 
 
@@ -181,19 +320,45 @@ def write_errors(folder: Path, errors: list[dict[str, Any]]) -> None:
 def write_index(out: Path, grid_name: str, grid_source: str,
                 cells: Iterable[ResolvedCell]) -> None:
     """The grid-level index: the cells of the grid as last run, with their axis values, so one
-    call loads a grid. Cell folders of earlier versions of the grid stay (a cache) unindexed."""
+    call loads a grid, and the cells of the last run under each base seed (``runs``), so the
+    results of a second base seed (``rewardlab run GRID --seed N``) stay findable. Cell folders
+    of earlier versions of the grid stay (a cache) unindexed. Files whose content would not
+    change are not rewritten."""
     gdir = grid_dir(out, grid_name)
+    cells = list(cells)
     entries = [{"key": c.key, "label": c.label, "axes": {k: v for k, v in c.axes},
                 "plant": c.document["plant"]["name"], "learner": c.document["learner"]["name"],
                 "reward": c.document["reward"]["name"]} for c in cells]
-    atomic.write_text(gdir / "index.json", json.dumps({"grid": grid_name, "cells": entries},
-                                                      indent=2) + "\n")
-    atomic.write_text(gdir / "grid.toml", grid_source)
+    path = gdir / "index.json"
+    runs: dict[str, Any] = {}
+    if path.exists():
+        try:
+            old = json.loads(path.read_text(encoding="utf-8"))
+            runs = dict(old.get("runs", {})) if isinstance(old, dict) else {}
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+            runs = {}  # a corrupt index is rebuilt from this run
+    seed = cells[0].base_seed if cells else None
+    if seed is not None:
+        runs[str(seed)] = entries
+    text = json.dumps({"grid": grid_name, "base_seed": seed, "cells": entries,
+                       "runs": dict(sorted(runs.items()))}, indent=2) + "\n"
+    _write_if_changed(path, text)
+    _write_if_changed(gdir / "grid.toml", grid_source)
+
+
+def _write_if_changed(path: Path, text: str) -> None:
+    try:
+        if path.read_text(encoding="utf-8") == text:
+            return
+    except (OSError, UnicodeDecodeError):
+        pass
+    atomic.write_text(path, text)
 
 
 # ---------------------------------------------------------------- reading
 
-def read_index(out: Path, grid: str) -> list[dict[str, Any]]:
+def read_index(out: Path, grid: str, seed: int | None = None) -> list[dict[str, Any]]:
+    """The cells of ``grid`` as last run, or as last run under base seed ``seed``."""
     path = grid_dir(out, grid) / "index.json"
     if not path.exists():
         raise ResultsError(f"no results for grid '{grid}' under {out} (no {path.name})",
@@ -202,7 +367,15 @@ def read_index(out: Path, grid: str) -> list[dict[str, Any]]:
     if not isinstance(doc, dict) or not isinstance(doc.get("cells"), list):
         raise ResultsError(f"results file {path} is corrupt (no cell list)",
                            "delete it and rerun the grid")
-    return doc["cells"]
+    if seed is None:
+        return doc["cells"]
+    runs = doc.get("runs", {})
+    if not isinstance(runs, dict) or str(seed) not in runs:
+        have = ", ".join(sorted(runs)) if isinstance(runs, dict) else ""
+        raise ResultsError(f"no results for grid '{grid}' under base seed {seed} in {out}"
+                           + (f" (stored base seeds: {have})" if have else ""),
+                           f"run it first: rewardlab run {grid} --seed {seed} --out {out}")
+    return runs[str(seed)]
 
 
 def read_cell(folder: Path) -> dict[str, Any]:
@@ -213,25 +386,34 @@ def read_cell(folder: Path) -> dict[str, Any]:
     return record
 
 
-def _read_table(path: Path) -> pa.Table:
+def read_table(folder: Path, path: Path, columns: list[str] | None = None,
+               manifest: dict[str, dict[str, Any]] | None = None) -> pa.Table:
+    """A stored Parquet file of ``folder``, checked against the manifest and read with page
+    checksum verification."""
+    data = read_verified(folder, path, manifest)
     try:
-        return pq.read_table(path)
+        return pq.read_table(pa.BufferReader(data), columns=columns,
+                             page_checksum_verification=True)
     except Exception:
         raise ResultsError(f"results file {path} is corrupt (not readable Parquet)",
-                           "delete it, or rerun with --force") from None
+                           "rerun the grid (rewardlab run) to recompute it") from None
 
 
 def load_trials(folder: Path) -> "pandas.DataFrame":  # noqa: F821
     import pandas as pd
     seeds = sorted(completed_seeds(folder, check=False))
-    frames = [_read_table(seed_paths(folder, s)[1]).to_pandas() for s in seeds]
+    manifest = read_manifest(folder)
+    frames = [read_table(folder, seed_paths(folder, s)[1], manifest=manifest).to_pandas()
+              for s in seeds]
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
 def load_steps(folder: Path, seeds: Iterable[int] | None = None) -> "pandas.DataFrame":  # noqa: F821
     import pandas as pd
     chosen = sorted(completed_seeds(folder, check=False) if seeds is None else seeds)
-    frames = [_read_table(seed_paths(folder, s)[0]).to_pandas() for s in chosen]
+    manifest = read_manifest(folder)
+    frames = [read_table(folder, seed_paths(folder, s)[0], manifest=manifest).to_pandas()
+              for s in chosen]
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
@@ -275,10 +457,11 @@ def load_trajectories(folder: Path, seeds: Iterable[int] | None = None) -> Traje
     discounted = np.empty((B, T))
     diverged_trial = np.full(B, -1, dtype=np.int64)
     diagnostics: dict[str, np.ndarray] = {}
+    manifest = read_manifest(folder)
     for b, seed in enumerate(chosen):
         steps_path, trials_path = seed_paths(folder, seed)
-        st = _read_table(steps_path)
-        tr = _read_table(trials_path)
+        st = read_table(folder, steps_path, manifest=manifest)
+        tr = read_table(folder, trials_path, manifest=manifest)
         if st.num_rows != T * (S + 1) or tr.num_rows != T:
             raise ResultsError(f"results of seed {seed} in {folder} have the wrong length",
                                "delete the seed's files and rerun")

@@ -2,8 +2,8 @@
 
 Memory: the grid stores every state of every step (9 cells x 20 seeds x 200 x 1001 rows), so
 nothing here loads whole trajectories. The curves use the per-block event counts, returns and
-diagnostics that the claims engine already read (:func:`bench.claims.load_nav_cells`: event
-columns and trial records only); the paths read a few columns of one seed's steps file.
+diagnostics that the claims engine already read (:func:`bench.papers.shaping.paper.load_cells`:
+event columns and trial records only); the paths read a few columns of one seed's steps file.
 
 Each figure function draws one PNG (matplotlib, Agg) and returns its caption.
 """
@@ -16,7 +16,10 @@ from typing import Any
 import numpy as np
 import pyarrow.parquet as pq
 
-from bench import claims, nav_metrics, store
+from bench import claims, store
+from bench.papers.shaping import metrics as nav_metrics
+from bench.papers.shaping import paper as shaping
+from bench.papers.shaping.paper import NavCell
 from bench.errors import ResultsError
 from reports.figures import _save as save
 from reports.figures import plt
@@ -28,16 +31,16 @@ PATH_COLUMNS = ("state.x", "state.y", "state.goal_x", "state.goal_y", "event.goa
 
 
 def is_navigation(claims_file: claims.ClaimsFile) -> bool:
-    return any(c.metric in claims.NAV_METRICS for c in claims_file.claims)
+    return claims_file.module.module is shaping
 
 
 # ---------------------------------------------------------------- cell names
 
-def reward_of(cell: claims.CellData) -> str:
+def reward_of(cell: NavCell) -> str:
     return str(cell.document["reward"]["name"])
 
 
-def learner_of(cell: claims.CellData) -> str:
+def learner_of(cell: NavCell) -> str:
     """The learner and the parameters its grid axis varies, e.g. 'discounted_ac γ=0.9'."""
     axis = cell.axes.get("learner")
     name = str(cell.document["learner"]["name"])
@@ -47,7 +50,7 @@ def learner_of(cell: claims.CellData) -> str:
     return name
 
 
-def _learner_styles(cells: list[claims.CellData]) -> dict[str, str]:
+def _learner_styles(cells: list[NavCell]) -> dict[str, str]:
     names = list(dict.fromkeys(learner_of(c) for c in cells))
     return {n: LEARNER_STYLES[i % len(LEARNER_STYLES)] for i, n in enumerate(names)}
 
@@ -56,12 +59,12 @@ def _colour(reward: str, i: int) -> str:
     return REWARD_COLOURS.get(reward, f"C{i + 3}")
 
 
-def _differential(cells: list[claims.CellData]) -> list[claims.CellData]:
+def _differential(cells: list[NavCell]) -> list[NavCell]:
     """One cell per reward: its differential_ac cell (the claims' learner), else its first."""
-    def differential(c: claims.CellData) -> bool:
+    def differential(c: NavCell) -> bool:
         return c.document["learner"]["name"] == "differential_ac"
 
-    chosen: dict[str, claims.CellData] = {}
+    chosen: dict[str, NavCell] = {}
     for c in cells:
         r = reward_of(c)
         if r not in chosen or (differential(c) and not differential(chosen[r])):
@@ -98,9 +101,9 @@ def _arena(document: dict[str, Any]) -> dict[str, Any]:
             "start": tuple(cfg.get("start", d.start))}
 
 
-def _median_seed(cell: claims.CellData) -> int:
+def _median_seed(cell: NavCell) -> int:
     """The experiment with the median final goal rate (ties: the lowest seed)."""
-    rate = claims.final_goal_rate(cell)
+    rate = shaping.final_goal_rate(cell).values
     order = np.argsort(rate, kind="stable")
     return int(cell.seeds[order[(len(order) - 1) // 2]])
 
@@ -120,7 +123,7 @@ def _read_blocks(folder: Path, seed: int, blocks: list[int], steps: int) -> dict
     return out
 
 
-def paths(results: Path, grid: str, cells: list[claims.CellData], path: Path) -> str:
+def paths(results: Path, grid: str, cells: list[NavCell], path: Path) -> str:
     """Robot paths seen from above: the first, a middle and the last block of one experiment
     (the median by final goal rate) of each reward's differential_ac cell."""
     chosen = _differential(cells)
@@ -190,13 +193,13 @@ def paths(results: Path, grid: str, cells: list[claims.CellData], path: Path) ->
 
 # ---------------------------------------------------------------- curves
 
-def goal_rates(cells: list[claims.CellData], rng: np.random.Generator, path: Path) -> str:
+def goal_rates(cells: list[NavCell], rng: np.random.Generator, path: Path) -> str:
     """Goals (and collisions) per 1000 steps against steps, mean over experiments with a 95 %
     bootstrap band, one line per reward x learner cell."""
     styles = _learner_styles(cells)
     rewards = list(dict.fromkeys(reward_of(c) for c in cells))
     S = int(cells[0].steps)
-    window = claims.NAV_WINDOW_STEPS if claims.NAV_WINDOW_STEPS % S == 0 else S
+    window = shaping.WINDOW_STEPS if shaping.WINDOW_STEPS % S == 0 else S
     fig, axes = plt.subplots(1, 2, figsize=(13, 4.6))
     for cell in cells:
         valid = ~cell.diverged
@@ -213,7 +216,7 @@ def goal_rates(cells: list[claims.CellData], rng: np.random.Generator, path: Pat
             ax.plot(steps, mean, color=c, ls=styles[learner_of(cell)], lw=1.4,
                     label=f"{reward_of(cell)}, {learner_of(cell)} (n = {int(valid.sum())})")
     T = cells[0].returns.shape[1]
-    k = nav_metrics.final_blocks(T, claims.NAV_SHARE)
+    k = nav_metrics.final_blocks(T, shaping.SHARE)
     for ax, what in zip(axes, ("goals", "collisions")):
         ax.axvspan((T - k) * S, T * S, color="0.9", zorder=0)
         ax.set_xlabel("steps")
@@ -231,7 +234,7 @@ def goal_rates(cells: list[claims.CellData], rng: np.random.Generator, path: Pat
             "of the final goal rate (N3).")
 
 
-def avg_reward(cells: list[claims.CellData], rng: np.random.Generator, path: Path) -> str | None:
+def avg_reward(cells: list[NavCell], rng: np.random.Generator, path: Path) -> str | None:
     """R̄ (the learner's diagnostic ``avg_reward``) against steps for the differential_ac cells,
     beside the empirical reward per step of the same blocks."""
     chosen = [c for c in _differential(cells) if "avg_reward" in c.diagnostics]
@@ -244,7 +247,7 @@ def avg_reward(cells: list[claims.CellData], rng: np.random.Generator, path: Pat
         c = _colour(reward_of(cell), i)
         T = cell.returns.shape[1]
         steps = np.arange(1, T + 1) * S
-        k = nav_metrics.final_blocks(T, claims.NAV_SHARE)
+        k = nav_metrics.final_blocks(T, shaping.SHARE)
         ax.axvspan((T - k) * S, T * S, color="0.9", zorder=0)
         if valid.any():
             mean, lo, hi = _bootstrap_band(cell.diagnostics["avg_reward"][valid], rng)
@@ -268,7 +271,7 @@ def avg_reward(cells: list[claims.CellData], rng: np.random.Generator, path: Pat
             "10 % of training, where claims N2 ask that R̄ settles and matches the reward rate.")
 
 
-def figures(results: Path, grid: str, cells: list[claims.CellData], rng: np.random.Generator,
+def figures(results: Path, grid: str, cells: list[NavCell], rng: np.random.Generator,
             out: Path) -> list[tuple[str, str]]:
     """Draw the navigation figures into ``out``; returns (file name, caption) pairs."""
     figs = []

@@ -3,14 +3,14 @@
 Built from the results folder only (no rerun): the claims table (Tables 2 and 3 beside ours
 for ``engel2014``; our thresholds for the navigation paper ``shaping``), the figures, and the
 provenance (grid file, cell keys, versions, commit, commands). A claim that cannot be evaluated
-on the stored results (e.g. too few blocks, a missing cell) is shown as such in the table; the
-rest of the report is still built.
+on the stored results (e.g. too few blocks, a missing cell) is an inconclusive verdict with its
+error in the table; the rest of the report is still built. The claims are evaluated under the
+claims file's base seeds that are stored.
 """
 
 from __future__ import annotations
 
 import base64
-import dataclasses
 import html
 import json
 import time
@@ -24,48 +24,15 @@ from bench.seeding import Role, generator
 REPORTED = ("engel2014", "shaping")  # papers with figures (the nightly builds their reports)
 
 NAV_NOTE = ("The paper gives no numbers and no experiment: claims N1–N3 are our measurable "
-            "reading of its arguments, and every threshold (tolerance) below is ours, fixed "
-            "before the grid was run.")
+            "reading of its arguments, and every threshold (tolerance) below is ours; the "
+            "claims file says which choices were made before any run and which after a first "
+            "one.")
 
 
-@dataclasses.dataclass
-class FailedVerdict(claims.Verdict):
-    """A claim whose evaluation raised on these results: shown, never counted as expected."""
-
-    error: str = ""
-
-    @property
-    def expected(self) -> bool:
-        return False
-
-    @property
-    def label(self) -> str:
-        return "not evaluated (error)"
-
-
-def evaluate(claims_file: claims.ClaimsFile, cells: list[Any]) -> list[claims.Verdict]:
-    """:func:`bench.claims.evaluate` claim by claim: a claim that raises (too little data, a
-    cell missing from the grid) becomes a :class:`FailedVerdict` instead of ending the report.
-    Each claim draws from its own stream, so the verdicts equal ``claims.check``'s."""
-    verdicts: list[claims.Verdict] = []
-    for claim in claims_file.claims:
-        try:
-            verdicts += claims.evaluate(dataclasses.replace(claims_file, claims=(claim,)), cells)
-        except Exception as err:  # noqa: BLE001 - any failure of one claim is reported
-            msg = f"{type(err).__name__}: {err}"
-            verdicts.append(FailedVerdict(claim, False, ours="(not evaluated)", ci="–",
-                                          paper="–", tolerance=_tolerance(claim), detail=msg,
-                                          error=msg))
-    return verdicts
-
-
-def _tolerance(claim: claims.Claim) -> str:
-    return "–" if claim.tolerance is None else f"ours: {claim.tolerance:g}"
-
-
-def _cells_by_reward(results: Path, grid: str) -> tuple[dict[str, Any], dict[str, dict]]:
+def _cells_by_reward(results: Path, grid: str,
+                     seed: int | None = None) -> tuple[dict[str, Any], dict[str, dict]]:
     trajs, records = {}, {}
-    for entry in store.read_index(results, grid):
+    for entry in store.read_index(results, grid, seed):
         folder = store.grid_dir(results, grid) / entry["key"]
         record = store.read_cell(folder)
         name = record["document"]["reward"]["name"]
@@ -99,36 +66,35 @@ def build(results: Path, paper: str, out: Path) -> dict[str, Any]:
     results, out = Path(results), Path(out)
     claims_file = claims.load_claims(paper)
     grid = claims_file.grid
-    cells = claims.cells_for(claims_file, results)
+    seeds = claims.stored_seeds(claims_file, results)
+    cells_by_seed = {s: claims_file.module.load_cells(results, grid, s) for s in seeds}
+    cells = cells_by_seed[seeds[0]]
     if not cells:
         raise ResultsError(f"no cells of grid {grid} under {results}", f"run rewardlab run {grid}")
-    verdicts = evaluate(claims_file, cells)
+    check = claims.check_loaded(claims_file, results, seeds=seeds, cells_by_seed=cells_by_seed)
     out.mkdir(parents=True, exist_ok=True)
     if navigation.is_navigation(claims_file):
-        first = cells[0].document
-        rng = generator(int(first["schedule"]["base_seed"]), 0, Role.STATISTICS)
+        rng = generator(cells[0].base_seed, 0, Role.STATISTICS)
         figs = navigation.figures(results, grid, cells, rng, out)
     else:
         del cells  # the arm figures load the trajectories themselves
-        figs = _arm_figures(results, grid, out)
+        figs = _arm_figures(results, grid, out, seeds[0])
     prov = _provenance(results, grid)
-    md = _markdown(claims_file, verdicts, figs, prov, results, grid)
+    md = _markdown(claims_file, check, figs, prov, results, grid)
     atomic.write_text(out / "report.md", md)
-    atomic.write_text(out / "report.html", _html(claims_file, verdicts, figs, prov, results,
+    atomic.write_text(out / "report.html", _html(claims_file, check, figs, prov, results,
                                                  grid, out))
-    atomic.write_text(out / "claims.json", json.dumps(
-        [{"id": v.claim.id, "holds": v.holds, "status": v.claim.status, "ours": v.ours,
-          "ci": v.ci, "paper": v.paper, "values": v.values,
-          **({"error": v.error} if isinstance(v, FailedVerdict) else {})} for v in verdicts],
-        indent=2, default=float) + "\n")
-    return {"out": out, "figures": [f for f, _ in figs], "verdicts": verdicts,
+    atomic.write_text(out / "claims.json", json.dumps(claims.as_json(check), indent=2) + "\n")
+    return {"out": out, "figures": [f for f, _ in figs], "check": check,
             "seconds": time.perf_counter() - start}
 
 
-def _arm_figures(results: Path, grid: str, out: Path) -> list[tuple[str, str]]:
-    """Figs. 3-8 of the arm paper (engel2014) from the trajectories of its reward cells."""
+def _arm_figures(results: Path, grid: str, out: Path,
+                 seed: int | None = None) -> list[tuple[str, str]]:
+    """Figs. 3-8 of the arm paper (engel2014) from the trajectories of its reward cells (under
+    the first stored base seed of its claims file)."""
     from reports import figures
-    trajs, records = _cells_by_reward(results, grid)
+    trajs, records = _cells_by_reward(results, grid, seed)
     if not trajs:
         raise ResultsError(f"no cells of grid {grid} under {results}", f"run rewardlab run {grid}")
     first = next(iter(records.values()))["document"]
@@ -154,7 +120,8 @@ def _arm_figures(results: Path, grid: str, out: Path) -> list[tuple[str, str]]:
 
 
 def _commands(results: Path, grid: str, paper: str) -> list[str]:
-    return ["pip install -c constraints.txt .", f"rewardlab run {grid} --out {results}",
+    return ["pip install -c constraints.txt .",
+            f"rewardlab run {grid} --claims --out {results}",
             f"rewardlab claims {paper} --results {results}",
             f"rewardlab report {results} --paper {paper} -o REPORT_DIR"]
 
@@ -167,19 +134,37 @@ def _claims_heading(claims_file) -> tuple[str, str]:
     return "Claims (Tables 2 and 3 beside ours)", ""
 
 
-def _markdown(claims_file, verdicts, figs, prov, results, grid) -> str:
+def _claims_markdown(check: claims.Check) -> list[str]:
+    """The claims section: a table per base seed (with the n each verdict used), the verdicts
+    across seeds with the recorded ones, and the notes."""
+    lines = []
+    for seed in check.seeds:
+        title = f"Base seed {seed}" if seed is not None else "Verdicts"
+        lines += [f"### {title}", "", claims.table([r.by_seed[seed] for r in check.results]),
+                  ""]
+    lines += ["### Verdicts across base seeds", ""]
+    if len(check.seeds) < 2:
+        lines += ["Only one base seed is stored: seed stability is not checked "
+                  "(`rewardlab run GRID --seed N`).", ""]
+    lines += [claims.summary_table(check), ""]
+    for r in check.results:
+        if r.claim.comment:
+            lines.append(f"- **{r.claim.id}**: {r.claim.comment}")
+        for seed, v in r.by_seed.items():
+            if v.reasons:
+                lines.append(f"- {r.claim.id} (seed {seed}): {v.reasons}")
+    lines += ["", "Tolerances and their reasons:", ""]
+    lines += [f"- {r.claim.id}: {r.claim.reason}" for r in check.results]
+    return lines
+
+
+def _markdown(claims_file, check, figs, prov, results, grid) -> str:
     heading, note = _claims_heading(claims_file)
     lines = [f"# {claims_file.title}", "", f"Paper `{claims_file.paper}`, grid `{grid}`, "
-             f"results `{results}`.", "", f"## {heading}", ""]
+             f"results `{results}`, experiments {claims_file.experiments}, reading "
+             f"{claims.reading_text(claims_file.reading)}.", "", f"## {heading}", ""]
     lines += [note, ""] if note else []
-    lines += [claims.table(verdicts), ""]
-    for v in verdicts:
-        if isinstance(v, FailedVerdict):
-            lines += [f"- **{v.claim.id} could not be evaluated** on these results: {v.error}"]
-        elif v.claim.status == "deviates":
-            lines += [f"- **{v.claim.id} deviates**: {v.claim.deviation}"]
-    lines += ["", "Tolerances and their reasons:", ""]
-    lines += [f"- {v.claim.id}: {v.tolerance}; {v.claim.reason}" for v in verdicts]
+    lines += _claims_markdown(check)
     lines += ["", "## Figures", ""]
     for name, caption in figs:
         lines += [f"![{name}]({name})", "", caption, ""]
@@ -194,19 +179,22 @@ def _markdown(claims_file, verdicts, figs, prov, results, grid) -> str:
     return "\n".join(lines)
 
 
-def _why(v: claims.Verdict) -> str:
-    if isinstance(v, FailedVerdict):
-        return f"not evaluated: {v.error}"
-    return v.claim.deviation if v.claim.status == "deviates" else v.claim.reason
-
-
-def _html(claims_file, verdicts, figs, prov, results, grid, out) -> str:
+def _html(claims_file, check, figs, prov, results, grid, out) -> str:
     e = html.escape
-    rows = "".join(
-        f"<tr class='{'ok' if v.expected else 'bad'}'><td>{e(v.claim.id)}</td>"
-        f"<td>{e(v.claim.source)}</td><td>{e(v.paper)}</td><td>{e(v.ours)}</td>"
-        f"<td>{e(v.ci)}</td><td>{e(v.tolerance)}</td><td>{e(v.label)}</td>"
-        f"<td>{e(_why(v))}</td></tr>" for v in verdicts)
+    head = "".join(f"<th>seed {e(str(s))}: ours</th><th>95 % CI</th><th>verdict</th>"
+                   for s in check.seeds)
+    rows = ""
+    for r in check.results:
+        first = next(iter(r.by_seed.values()))
+        per_seed = "".join(f"<td>{e(v.ours)}</td><td>{e(v.ci)}</td><td>{e(v.label)}</td>"
+                           for v in r.by_seed.values())
+        why = "; ".join(x for x in (r.claim.comment, *[v.reasons for v in r.by_seed.values()])
+                        if x) or r.claim.reason
+        rec = (r.claim.recorded or {}).get("verdict", "(none)")
+        rows += (f"<tr class='{'ok' if r.as_recorded else 'bad'}'><td>{e(r.claim.id)}</td>"
+                 f"<td>{e(r.claim.source)}</td><td>{e(first.paper)}</td>{per_seed}"
+                 f"<td>{e(first.band)}</td><td><b>{e(r.verdict)}</b></td><td>{e(rec)}</td>"
+                 f"<td>{first.n}</td><td>{e(why)}</td></tr>")
     heading, note = _claims_heading(claims_file)
     images = "".join(
         f"<figure><img src='data:image/png;base64,"
@@ -215,18 +203,21 @@ def _html(claims_file, verdicts, figs, prov, results, grid, out) -> str:
     cells = "".join(f"<li><code>{e(c['key'])}</code> {e(c['label'])}</li>" for c in prov["cells"])
     versions = ", ".join(f"{e(k)} {e(str(v))}" for k, v in sorted(prov["versions"].items()))
     commands = "\n".join(_commands(results, grid, claims_file.paper))
+    stability = ("" if len(check.seeds) > 1 else
+                 "<p>Only one base seed is stored: seed stability is not checked.</p>")
     return f"""<!doctype html>
 <html><head><meta charset="utf-8"><title>{e(claims_file.title)}</title>
-<style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}}
-table{{border-collapse:collapse;font-size:0.85em}}td,th{{border:1px solid #ccc;padding:4px}}
+<style>body{{font-family:sans-serif;max-width:1200px;margin:2em auto}}
+table{{border-collapse:collapse;font-size:0.8em}}td,th{{border:1px solid #ccc;padding:4px}}
 tr.bad{{background:#fde8e8}}tr.ok{{background:#eefbea}}img{{max-width:100%}}
 figure{{margin:1.5em 0}}pre{{background:#f6f6f6;padding:1em;overflow:auto}}</style></head>
 <body><h1>{e(claims_file.title)}</h1>
 <p>Paper <code>{e(claims_file.paper)}</code>, grid <code>{e(grid)}</code>,
-results <code>{e(str(results))}</code>.</p>
-<h2>{e(heading)}</h2>{f"<p>{e(note)}</p>" if note else ""}
-<table><tr><th>claim</th><th>source</th><th>paper</th><th>ours</th><th>95 % CI</th>
-<th>tolerance</th><th>verdict</th><th>reason / deviation</th></tr>{rows}</table>
+results <code>{e(str(results))}</code>, experiments {e(str(claims_file.experiments))},
+reading {e(claims.reading_text(claims_file.reading))}.</p>
+<h2>{e(heading)}</h2>{f"<p>{e(note)}</p>" if note else ""}{stability}
+<table><tr><th>claim</th><th>source</th><th>paper</th>{head}<th>band</th><th>verdict</th>
+<th>recorded</th><th>n</th><th>reason / notes</th></tr>{rows}</table>
 <h2>Figures</h2>{images}
 <h2>Provenance</h2><p>commit <code>{e(str(prov['commit']))}</code>; {e(str(prov['platform']))};
 {versions}</p><ul>{cells}</ul>

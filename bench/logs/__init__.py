@@ -27,8 +27,9 @@ each cell and format:
 1. temporary files are deleted;
 2. a file is stale, and deleted, when its range holds a seed that this run recomputes (missing,
    or every seed with ``--force``), a seed that is not stored, or a seed of another file (or
-   its name does not parse). This holds whatever the options: a file never shows data that
-   the Parquet files no longer hold;
+   its name does not parse), or when it does not match its entry in the cell's
+   ``manifest.json`` (damaged, or never recorded). This holds whatever the options: a file
+   never shows data that the Parquet files no longer hold;
 3. with the format enabled: a stale file that held recomputed seeds is rewritten under its old
    name once all of its recomputed seeds are stored again (its other seeds are read back from
    Parquet), so a resume of a deleted seed keeps ``seeds-000000-000024``; the recomputed seeds
@@ -167,6 +168,7 @@ def write_files(folder: Path, cell: ResolvedCell, traj: Trajectories, fmt: str, 
                          last=run[-1], mode=mode, versions=versions)
         path = log_dir(folder) / file_name(run[0], run[-1], fmt)
         atomic.write_with(path, lambda tmp, part=part, ctx=ctx: write(tmp, part, ctx))
+        store.record_paths(folder, [path])  # the manifest entry: what verify checks
         paths.append(path)
     return paths
 
@@ -218,6 +220,7 @@ class GridLogs:
 
     def _prepare_format(self, i: int, folder: Path, fmt: str, stored: set[int],
                         redo: set[int]) -> None:
+        from bench import store
         files = log_files(folder, fmt)
         seen: dict[int, int] = {}
         for rng in files.values():
@@ -226,14 +229,19 @@ class GridLogs:
         enabled = fmt in self.options.formats
         covered: set[int] = set()
         pending: list[_Pending] = []
+        manifest = store.read_manifest(folder, strict=False)
         for path, rng in files.items():
             seeds = set(rng or ())
+            # A file that does not match its manifest entry (damaged, or never recorded: a
+            # write that did not finish) is stale too: it is rewritten from the Parquet files.
             stale = (rng is None or bool(seeds & redo) or not seeds <= stored
-                     or any(seen[s] > 1 for s in seeds))
+                     or any(seen[s] > 1 for s in seeds)
+                     or store.check_file(folder, path, manifest) is not None)
             if not stale:
                 covered |= seeds
                 continue
             path.unlink(missing_ok=True)
+            store.forget_files(folder, [path])
             if enabled and seeds & redo:
                 pending.append(_Pending(seeds={s for s in seeds if s in stored or s in redo},
                                         waiting=seeds & redo))

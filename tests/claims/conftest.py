@@ -1,5 +1,6 @@
-"""The paper-claims suite: runs each paper's grid once per test session, through the harness
-and its cache, into ``$REWARDLAB_CLAIMS_RESULTS`` (reused across sessions) or a temporary folder.
+"""The paper-claims suite: runs each paper's grid once per test session under every base seed of
+its claims file, with the claims file's number of experiments, through the harness and its cache,
+into ``$REWARDLAB_CLAIMS_RESULTS`` (reused across sessions) or a temporary folder.
 """
 
 import os
@@ -11,7 +12,7 @@ from bench import claims
 from bench.executor import run_grid
 from bench.grid import Grid
 
-_verdicts: dict[str, dict[str, claims.Verdict]] = {}
+_checks: dict[str, claims.Check] = {}
 
 
 def results_root(tmp_path_factory) -> Path:
@@ -20,17 +21,19 @@ def results_root(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
-def paper_verdicts(tmp_path_factory):
+def paper_check(tmp_path_factory):
     root = results_root(tmp_path_factory)
 
-    def get(paper: str) -> dict[str, claims.Verdict]:
-        if paper not in _verdicts:
-            claims_file = claims.load_claims(paper)
-            # Viewer logs are tested on their own (tests/logs); the claims need the Parquet only.
-            summary = run_grid(Grid.load(claims_file.grid), root, progress="lines", log="none")
-            assert not summary.failed, f"grid {claims_file.grid} had failing jobs: {summary.errors}"
-            _, verdicts = claims.check(paper, root)
-            _verdicts[paper] = {v.claim.id: v for v in verdicts}
-        return _verdicts[paper]
+    def get(paper: str) -> claims.Check:
+        if paper not in _checks:
+            cf = claims.load_claims(paper)
+            for seed in cf.seeds:
+                grid = Grid.load(cf.grid).with_overrides(experiments=cf.experiments, seed=seed)
+                # Viewer logs are tested on their own (tests/logs); the claims need the Parquet.
+                summary = run_grid(grid, root, progress="lines", log="none")
+                assert not summary.failed, f"grid {cf.grid} (seed {seed}) had failing jobs: " \
+                                           f"{summary.errors}"
+            _checks[paper] = claims.check(paper, root)
+        return _checks[paper]
 
     return get

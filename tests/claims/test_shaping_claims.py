@@ -1,25 +1,22 @@
-"""Claims N1-N3 of the reward-shaping navigation paper on the full shaping grid: one test per
-claim (thresholds are ours, see bench/papers/shaping/claims.toml), plus the metrics they use.
-
-A claim whose status is ``deviates`` is a strict xfail: if it starts to hold again the suite
-fails until claims.toml is updated.
-"""
+"""Claims N1-N3 of the reward-shaping navigation paper on the full shaping grid under both base
+seeds of its claims file (thresholds are ours, see bench/papers/shaping/claims.toml): each claim
+as recorded, and whether it reproduces (see claim_params); plus the metrics they use."""
 
 import numpy as np
 import pytest
-
 from claim_params import check_claim, claim_params
 
-from bench import claims, nav_metrics
+from bench import claims
 from bench.metrics import MetricError
+from bench.papers.shaping import metrics as nav_metrics
 
 PAPER = "shaping"
 CLAIMS = claims.load_claims(PAPER).claims
 
 
-@pytest.mark.parametrize("claim_id", claim_params(PAPER))
-def test_claim(paper_verdicts, claim_id):
-    check_claim(paper_verdicts(PAPER), claim_id)
+@pytest.mark.parametrize("claim_id, what", claim_params(PAPER))
+def test_claim(paper_check, claim_id, what):
+    check_claim(paper_check(PAPER), claim_id, what)
 
 
 # ---------------------------------------------------------------- the metrics behind them
@@ -65,8 +62,7 @@ def test_r_bar_trend_and_mismatch():
 
 
 def test_claims_file_names_only_known_kinds_metrics_and_says_thresholds_are_ours():
+    cf = claims.load_claims(PAPER)
     for c in CLAIMS:
-        assert c.kind in claims.KINDS and c.metric in claims.METRICS
+        assert c.kind in cf.kinds and c.metric in cf.module.metrics
         assert c.reason.startswith("ours")
-        if c.status == "deviates":
-            assert c.deviation

@@ -88,9 +88,11 @@ def test_deleted_seed_is_recomputed_alone(smoke_run):
     assert "computed 1 experiments, reused 23" in res.stdout
     after = snapshot(out)
     changed = {k for k in after if before.get(k) != after[k]}
-    # The viewer logs of the chunk holding that seed are rewritten too (tests/logs).
+    # The viewer logs of the chunk holding that seed are rewritten too (tests/logs), and the
+    # cell's manifest records the new files.
     data = {k for k in changed if "/logs/" not in k}
-    assert data == {str(steps.relative_to(out)), str(trials.relative_to(out))}
+    manifest = str((steps.parent.parent / "manifest.json").relative_to(out))
+    assert data == {str(steps.relative_to(out)), str(trials.relative_to(out)), manifest}
     assert all(f"/{key}/logs/" in k for k in changed - data)
     assert steps.read_bytes() == old
 
@@ -173,21 +175,28 @@ def test_bad_cli_argument_is_one_line(tmp_path):
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
 
 
-def test_corrupt_results_file_exits_2_and_changes_nothing(tmp_path):
+def test_damaged_results_file_is_reported_and_recomputed_by_run(tmp_path):
     out = tmp_path / "out"
     assert main(["run", "smoke", "--out", str(out), "--workers", "1", "--progress", "none",
                  "--experiments", "2"]) == 0
     key = store.read_index(out, "smoke")[0]["key"]
     victim = store.seed_paths(out / "smoke" / key, 1)[0]
-    victim.write_bytes(victim.read_bytes()[:100])
-    before = snapshot(out)
-    res = rewardlab("run", "smoke", "--out", str(out), "--experiments", "2")
-    assert res.returncode == 2
-    assert "corrupt" in res.stderr and victim.name in res.stderr
-    assert len(res.stderr.strip().splitlines()) == 1
-    assert snapshot(out) == before
+    good = victim.read_bytes()
+    victim.write_bytes(good[:100])  # truncated
+    res = rewardlab("run", "smoke", "--out", str(out), "--experiments", "2", "--progress",
+                    "none")
+    assert res.returncode == 0, res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and victim.name in res.stderr
+    assert "damaged" in res.stderr and "computed 1 experiments" in res.stdout
+    assert victim.read_bytes() == good  # recomputed, bit for bit
+
+
+def test_corrupt_cell_record_exits_2(tmp_path):
+    out = tmp_path / "out"
+    assert main(["run", "smoke", "--out", str(out), "--workers", "1", "--progress", "none",
+                 "--experiments", "2"]) == 0
+    key = store.read_index(out, "smoke")[0]["key"]
     cell_json = out / "smoke" / key / "cell.json"
-    victim.unlink()
     cell_json.write_text("{not json")
     res = rewardlab("run", "smoke", "--out", str(out), "--experiments", "2")
     assert res.returncode == 2 and "cell.json is corrupt" in res.stderr

@@ -32,7 +32,8 @@ def parse(text):
 
 def test_builtin_grids_load_and_expand():
     eng = Grid.load("engel2014")
-    assert (eng.experiments, eng.trials, eng.steps) == (50, 200, 100)
+    # 200 learning trials and the greedy test trial after learning
+    assert (eng.experiments, eng.trials, eng.steps) == (50, 201, 100)
     cells = resolve_all(eng)
     assert [c.document["reward"]["name"] for c in cells] == ["quadratic", "absolute", "sqrt"]
     assert len(resolve_all(Grid.load("smoke"))) == 6

@@ -291,7 +291,8 @@ def test_lstsq_rank_deficient_is_min_norm():
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.integers(3, 12).flatmap(lambda k: st.tuples(
+# k >= d + 1 = 4 rows: the kernel's precondition (fewer neighbours never reach the fit).
+@given(st.integers(4, 12).flatmap(lambda k: st.tuples(
     st.lists(st.lists(st.integers(-3, 3), min_size=3, max_size=3), min_size=k, max_size=k),
     st.lists(st.integers(-5, 5), min_size=k, max_size=k))))
 def test_lstsq_small_integer_matrices(data):

@@ -70,36 +70,25 @@ def test_report_writes_html_markdown_and_navigation_figures(results, tmp_path, c
 
 
 def test_claims_that_cannot_be_evaluated_are_shown_not_raised(results, tmp_path):
-    # claims.check itself raises: the grid has no robotis cell.
-    with pytest.raises(Exception, match="robotis"):
-        claims.check("shaping", results)
+    # The grid has no robotis cell: those claims are inconclusive with their error.
     res = report.build(results, "shaping", tmp_path)
-    by_id = {v.claim.id: v for v in res["verdicts"]}
+    by_id = {r.claim.id: r for r in res["check"].results}
     assert set(by_id) == {c.id for c in claims.load_claims("shaping").claims}
-    failed = {i for i, v in by_id.items() if isinstance(v, report.FailedVerdict)}
+    failed = {i for i, r in by_id.items() if any(v.error for v in r.by_seed.values())}
     assert failed == {"N2-settled-robotis", "N2-matches-robotis", "N3-robotis"}
-    assert all(not v.expected and v.label == "not evaluated (error)"
-               for i, v in by_id.items() if i in failed)
+    assert all(by_id[i].verdict == "inconclusive" and not by_id[i].as_recorded for i in failed)
     md = (tmp_path / "report.md").read_text()
-    assert "**N3-robotis could not be evaluated**" in md
-    stored = {c["id"]: c for c in json.loads((tmp_path / "claims.json").read_text())}
-    assert "robotis" in stored["N3-robotis"]["error"]
-    assert "error" not in stored["N1"]
+    assert "N3-robotis (seed None): not evaluated" in md
+    stored = json.loads((tmp_path / "claims.json").read_text())
+    errors = {v["claim"]: v["error"] for v in stored["by_seed"]["None"]}
+    assert "robotis" in errors["N3-robotis"] and errors["N1"] == ""
 
 
 def test_evaluated_claims_equal_the_claims_engine(results, tmp_path):
-    cf = claims.load_claims("shaping")
-    cells = claims.cells_for(cf, results)
-    ours = {v.claim.id: v for v in report.evaluate(cf, cells)}
-    for claim in cf.claims:
-        if claim.id in ("N2-settled-robotis", "N2-matches-robotis", "N3-robotis"):
-            continue
-        single = claims.evaluate(claims.ClaimsFile(cf.paper, cf.title, cf.grid, (claim,),
-                                                   cf.path), cells)[0]
-        assert (ours[claim.id].ours, ours[claim.id].ci, ours[claim.id].holds) == \
-            (single.ours, single.ci, single.holds)
-    table = claims.table(list(ours.values()))
-    report.build(results, "shaping", tmp_path)
+    check = claims.check("shaping", results, seeds=(None,))
+    res = report.build(results, "shaping", tmp_path)
+    assert [v.as_dict() for v in res["check"].verdicts] == [v.as_dict() for v in check.verdicts]
+    table = claims.table(check.verdicts)
     assert table in (tmp_path / "report.md").read_text()
 
 
@@ -118,7 +107,7 @@ def test_navigation_figures_read_only_what_they_need(results, tmp_path, monkeypa
 
 def test_paths_pick_the_differential_cells_and_label_learners(results):
     from reports import navigation
-    cells = claims.cells_for(claims.load_claims("shaping"), results)
+    cells = claims.load_claims("shaping").module.load_cells(results, "shaping", None)
     chosen = navigation._differential(cells)
     assert [navigation.reward_of(c) for c in chosen] == ["sparse", "shaped"]
     assert {navigation.learner_of(c) for c in chosen} == {"differential_ac"}
@@ -128,8 +117,8 @@ def test_paths_pick_the_differential_cells_and_label_learners(results):
 def test_engel_report_still_builds_without_navigation_figures(tmp_path):
     engel = (Path(__file__).parents[2] / "bench" / "papers" / "engel2014" / "grid.toml")
     text = re.sub(r'name = "mlac".*', 'name = "random"', engel.read_text())
-    text = text.replace("experiments = 50", "experiments = 4").replace("trials = 200",
-                                                                        "trials = 30")
+    text = re.sub(r"trials = \d+.*", "trials = 30",
+                  text.replace("experiments = 50", "experiments = 4"))
     grid = tmp_path / "engel.toml"
     grid.write_text(text)
     out = tmp_path / "results"
@@ -138,4 +127,4 @@ def test_engel_report_still_builds_without_navigation_figures(tmp_path):
     assert not any(f.startswith("nav_") for f in res["figures"])
     md = (tmp_path / "rep" / "report.md").read_text()
     assert "Tables 2 and 3 beside ours" in md and "thresholds are ours" not in md
-    assert not any(isinstance(v, report.FailedVerdict) for v in res["verdicts"])
+    assert not any(v.error for v in res["check"].verdicts)

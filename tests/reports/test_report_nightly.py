@@ -18,8 +18,8 @@ def small_engel(tmp_path: Path, learner: str = "random", extra: str = "") -> Pat
     """The engel2014 grid with few seeds and trials (the report needs the grid's name)."""
     text = re.sub(r'name = "mlac".*', f'name = "{learner}"{extra}', ENGEL)
     assert f'name = "{learner}"' in text
-    text = text.replace("experiments = 50", "experiments = 6").replace("trials = 200",
-                                                                        "trials = 30")
+    text = re.sub(r"trials = \d+.*", "trials = 30",
+                  text.replace("experiments = 50", "experiments = 6"))
     path = tmp_path / f"engel-{learner}{len(extra)}.toml"
     path.write_text(text)
     return path
@@ -48,24 +48,47 @@ def test_report_writes_html_markdown_and_figures(results, tmp_path):
 def test_report_numbers_equal_the_claims_command(results, tmp_path, capsys):
     main(["report", str(results), "--paper", "engel2014", "-o", str(tmp_path)])
     capsys.readouterr()
-    main(["claims", "engel2014", "--results", str(results)])
+    main(["claims", "engel2014", "--results", str(results), "--seed", "2014"])
     printed = capsys.readouterr().out
-    _, verdicts = claims.check("engel2014", results)
-    table = claims.table(verdicts)
+    check = claims.check("engel2014", results, seeds=(2014,))
+    table = claims.table([r.by_seed[2014] for r in check.results])
     assert table in printed
     assert table in (tmp_path / "report.md").read_text()
     stored = json.loads((tmp_path / "claims.json").read_text())
-    assert [(c["id"], c["ours"], c["ci"]) for c in stored] == \
-        [(v.claim.id, v.ours, v.ci) for v in verdicts]
+    assert stored == json.loads(json.dumps(claims.as_json(check)))
+    assert "Only one base seed is stored" in (tmp_path / "report.md").read_text()
+
+
+def test_claims_json_and_the_seed_it_lacks(results, capsys):
+    assert main(["claims", "engel2014", "--results", str(results), "--seed", "2014",
+                 "--format", "json"]) == 1  # nothing recorded for these results
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["seeds"] == [2014] and len(doc["by_seed"]["2014"]) == len(doc["claims"])
+    row = doc["by_seed"]["2014"][0]
+    assert {"claim", "verdict", "n", "parts"} <= set(row)
+    assert {"estimate", "low", "high", "band"} <= set(row["parts"][0])
+    # The second base seed of the claims file was never run: one line, exit 2.
+    assert main(["claims", "engel2014", "--results", str(results)]) == 2
+    err = capsys.readouterr().err
+    assert "base seed 77" in err and "--seed 77" in err and len(err.strip().splitlines()) == 1
 
 
 def _forced_claims(tmp_path: Path, results: Path, factor: float) -> Path:
-    cells = claims.load_cells(results, "engel2014")
-    ours = float(claims.steady_state_error(cells[0]).mean())
+    """A claims file whose one claim is centred on our own value times ``factor``, recorded
+    on these results (so a nightly checks it as recorded)."""
+    from bench.papers.engel2014 import paper
+    cells = paper.load_cells(results, "engel2014", 2014)
+    quad = next(c for c in cells if c.axes["reward.name"] == "quadratic")
+    ours = float(paper.steady_state_error(quad, {}).values.mean())
     path = tmp_path / f"claims-{factor}.toml"
     path.write_text(f'''paper = "engel2014"
 title = "forced"
 grid = "engel2014"
+experiments = 6
+seeds = [2014]
+[reading]
+normalisation = "minmax"
+greedy_in_curve = false
 [[claim]]
 id = "forced"
 kind = "within"
@@ -74,8 +97,8 @@ cells = {{ "reward.name" = "quadratic" }}
 paper = {ours * factor}
 tolerance = 0.5
 reason = "a test claim"
-status = "reproduces"
 ''')
+    claims.record(claims.check("engel2014", results, claims_file=path))
     return path
 
 
@@ -103,10 +126,24 @@ def test_nightly_twice_then_changed_cell_then_forced_claim(tmp_path, capsys):
     out = capsys.readouterr().out
     assert out.count("configuration changed") == 3
     # a claim forced to fail: its verdict changes, a regression, exit 1
-    fails = _forced_claims(tmp_path, night / "results", 100.0)
+    fails = tmp_path / "claims-fails.toml"
+    text = holds.read_text()
+    fails.write_text(re.sub(r"^paper = ([0-9.e+-]+)$",
+                            lambda m: f"paper = {100 * float(m.group(1))}", text, flags=re.M))
     code = main(["nightly", str(changed), "--out", str(night), "--workers", "1", "--progress",
                  "none", "--date", "2026-12-04", "--claims", f"engel2014={fails}"])
     out = capsys.readouterr().out
-    assert code == 1 and "REGRESSION: claim engel2014/forced: holds -> fails" in out
+    assert code == 1 and "REGRESSION: claim engel2014/forced: " in out and "-> deviates" in out
     summary = json.loads((night / "2026-12-04" / "summary.json").read_text())
     assert summary["previous"] == "2026-12-03" and summary["regressions"]
+
+
+def test_nightly_tells_code_changes_from_configuration_changes():
+    from bench import nightly
+    old = {"claims": {}, "metrics": {"g": {"a": {"key": "k1", "config": "c1", "code": "x1"},
+                                           "b": {"key": "k2", "config": "c2", "code": "x2"}}}}
+    new = {"claims": {}, "metrics": {"g": {"a": {"key": "k3", "config": "c1", "code": "x9"},
+                                           "b": {"key": "k4", "config": "c5", "code": "x2"}}}}
+    regressions, changed = nightly.compare(old, new)
+    assert not regressions
+    assert changed == ["g [a]: code changed (k1 -> k3)", "g [b]: configuration changed (k2 -> k4)"]

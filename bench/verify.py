@@ -1,0 +1,110 @@
+"""``rewardlab verify RESULTS``: check every stored file of a results folder.
+
+For each cell folder (one holding ``cell.json``) under RESULTS, a grid folder or a cell folder:
+
+- ``cell.json`` parses and its digest is the sha256 of its document (the key names the folder);
+- every file recorded in ``manifest.json`` exists with its recorded size and sha256; Parquet files
+  are also decoded with page-checksum verification, MCAP files must have a readable summary;
+- every results or log file under its final name (``seeds/seed-*.parquet``, ``logs/seeds-*``)
+  is recorded in the manifest (an unrecorded one is an interrupted write: ``rewardlab run``
+  recomputes or rewrites it); temporary ``.*.tmp`` files are not results;
+- ``meta.json``, ``trajectory_info.json`` and ``errors.json`` parse as JSON.
+
+Readers only: no file is changed and no lock is taken.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from bench import store
+from bench.config import canonical_json
+from bench.errors import ResultsError
+
+
+@dataclass
+class Report:
+    cells: int = 0
+    files: int = 0
+    problems: list[tuple[Path, str]] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+
+def cell_folders(root: Path) -> list[Path]:
+    root = Path(root)
+    if not root.exists():
+        raise ResultsError(f"no results folder {root}", "give the folder passed to run --out")
+    if (root / "cell.json").is_file():
+        return [root]
+    found = sorted(p.parent for p in root.glob("*/cell.json"))
+    found += sorted(p.parent for p in root.glob("*/*/cell.json"))
+    if not found:
+        raise ResultsError(f"no cell folders (with cell.json) under {root}",
+                           "give a results folder, a grid folder or a cell folder")
+    return sorted(set(found))
+
+
+def _check_structure(path: Path) -> str | None:
+    """A decoder's verdict on a file whose bytes match the manifest (a file written damaged)."""
+    if path.suffix == ".parquet":
+        import pyarrow.parquet as pq
+        try:
+            pq.read_table(path, page_checksum_verification=True)
+        except Exception as err:  # noqa: BLE001 - any decoder failure is damage
+            return f"not readable Parquet ({type(err).__name__})"
+    elif path.suffix == ".mcap":
+        from mcap.reader import make_reader
+        try:
+            with open(path, "rb") as fh:
+                if make_reader(fh).get_summary() is None:
+                    return "MCAP without a summary (truncated)"
+        except Exception as err:  # noqa: BLE001
+            return f"not readable MCAP ({type(err).__name__})"
+    return None
+
+
+def verify_cell(folder: Path, report: Report) -> None:
+    report.cells += 1
+    try:
+        record = json.loads((folder / "cell.json").read_text(encoding="utf-8"))
+        digest = hashlib.sha256(canonical_json(record["document"]).encode("ascii")).hexdigest()
+        if digest != record["digest"] or not digest.startswith(folder.name):
+            report.problems.append((folder / "cell.json", "digest does not match the document"))
+    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError):
+        report.problems.append((folder / "cell.json", "not readable"))
+    for name in ("meta.json", "trajectory_info.json", "errors.json"):
+        path = folder / name
+        if path.exists():
+            try:
+                json.loads(path.read_text(encoding="utf-8"))
+            except (OSError, UnicodeDecodeError, ValueError):
+                report.problems.append((path, "not readable JSON"))
+    try:
+        manifest = store.read_manifest(folder)
+    except ResultsError:
+        report.problems.append((folder / store.MANIFEST, "not readable"))
+        manifest = {}
+    for rel in manifest:
+        path = folder / rel
+        report.files += 1
+        why = store.check_file(folder, path, manifest) or _check_structure(path)
+        if why:
+            report.problems.append((path, why))
+    on_disk = sorted(folder.glob("seeds/seed-*.parquet")) + sorted(folder.glob("logs/seeds-*"))
+    for path in on_disk:
+        if path.relative_to(folder).as_posix() not in manifest:
+            report.problems.append((path, "not recorded in the manifest (an interrupted "
+                                          "write; rewardlab run rewrites it)"))
+
+
+def verify(root: Path) -> Report:
+    report = Report()
+    for folder in cell_folders(root):
+        verify_cell(folder, report)
+    return report
