@@ -224,10 +224,11 @@ class Verdict:
 
     @property
     def ours(self) -> str:
-        unit = self.claim.unit
+        def unit(p: Part) -> str:
+            return self.claim.unit if p.unit is None else p.unit
         if len(self.parts) == 1:
-            return fmt(self.parts[0].estimate, unit)
-        return "; ".join(f"{p.name} {fmt(p.estimate, unit)}" for p in self.parts)
+            return fmt(self.parts[0].estimate, unit(self.parts[0]))
+        return "; ".join(f"{p.name} {fmt(p.estimate, unit(p))}" for p in self.parts)
 
     @property
     def ci(self) -> str:

@@ -108,6 +108,8 @@ class Part:
     defined_of: str = "resamples"
     note: str = ""
     """Why a part is degenerate (set by the kind), shown with the verdict."""
+    unit: str | None = None
+    """The part's unit when it is not the claim's (e.g. a settling time in a claim on errors)."""
     verdict: str = field(init=False)
     needs: int | None = field(init=False)
     """For an inconclusive part: about how many experiments would decide it (None: no n)."""

@@ -29,6 +29,7 @@ settles is later than any that does, two that never settle are undefined).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -170,8 +171,9 @@ def more_variable(claim: Any, ctx: Context) -> Outcome:
                                          f"sd({nx})−sd({short_name(w)})"))
     settle = METRICS["learning_settling_time"]
     for w, other in zip(claim.cells[1:], chosen[1:]):
-        parts.append(difference_part(ctx, x, other, settle, ABOVE_ZERO,
-                                     f"τs({nx})−τs({short_name(w)})"))
+        part = difference_part(ctx, x, other, settle, ABOVE_ZERO,
+                               f"τs({nx})−τs({short_name(w)})")
+        parts.append(dataclasses.replace(part, unit=settle.unit))
     return Outcome(parts, paper=f"{nx} more variable, settles later or never",
                    detail="a curve that never settles is later than any that does")
 
