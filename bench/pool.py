@@ -1,0 +1,295 @@
+"""A process pool of our own, in which a dead worker costs only the job it was running.
+
+``concurrent.futures.ProcessPoolExecutor`` marks the whole pool broken when one worker dies
+(``kill -9``, a plugin that segfaults or calls ``os._exit``, the OOM killer) and fails every
+pending job with it; it also cannot tell which job killed it. Here every worker is a
+spawn-context :class:`multiprocessing.Process` with a pipe of its own that runs one job at a
+time, and the parent waits on the pipes and the process sentinels together
+(:func:`multiprocessing.connection.wait`). When a worker dies, the job it held (and only that
+job) is handed to a fresh worker, at most :data:`RETRIES` times, and then reported failed.
+
+Workers never outlive the parent: on Linux each asks the kernel for ``SIGKILL`` when its parent
+dies (``prctl(PR_SET_PDEATHSIG)``, which covers a ``kill -9`` of the parent), every worker exits
+when its pipe closes (between jobs, on any platform), and the parent kills them on its way out
+(Ctrl-C, ``SIGTERM`` turned into an exception by the CLI, an error). Workers ignore ``SIGINT``:
+Ctrl-C reaches the whole process group, and the parent alone decides what to do with it, so no
+worker prints a traceback.
+
+Worker start-up (spawn: a fresh interpreter) costs about a second; it is paid once per worker
+and per replacement, not per job.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import pickle
+import signal
+import sys
+import time
+import traceback
+from collections import deque
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from multiprocessing import connection
+from typing import Any
+
+# A job whose worker dies is run again at most this many times (so three attempts in all, the
+# same as the Dask executor's task retries). One retry covers a one-off death (a stray kill,
+# the OOM killer picking a worker while a neighbour's job peaked); a second covers that
+# happening again under the same pressure. A job that kills its worker deterministically (a
+# plugin that segfaults) costs three runs of that job, never the rest of the grid.
+RETRIES = 2
+SHUTDOWN_GRACE_S = 5.0   # a worker told to stop (pipe closed) is killed after this
+POLL_S = 0.5             # how often the parent wakes up when nothing happens
+
+_PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """In a child process: get ``SIGKILL`` when the parent dies (Linux), and exit now if it is
+    already gone (it may have died before the request was made)."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+    if os.getppid() != parent_pid:
+        os._exit(1)
+
+
+@contextlib.contextmanager
+def environment(values: dict[str, str]) -> Iterator[None]:
+    """``os.environ`` with ``values`` while a child is started (spawn copies the environment)."""
+    saved = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for k, old in saved.items():
+            if old is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = old
+
+
+class _PipeSink:
+    """What a worker's initializer gets to report progress: ``put(steps)`` on its pipe."""
+
+    def __init__(self, conn: connection.Connection) -> None:
+        self._conn = conn
+
+    def put(self, steps: int) -> None:
+        self._conn.send(("progress", None, steps))
+
+
+def _worker_main(conn: connection.Connection, parent_pid: int,
+                 initializer: Callable[..., None] | None, initargs: tuple) -> None:
+    die_with_parent(parent_pid)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)   # the parent handles Ctrl-C (and stops us)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if initializer is not None:
+        initializer(_PipeSink(conn), *initargs)
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):   # the parent is gone or closed our pipe: stop
+            return
+        if msg is None:
+            return
+        index, fn, args = msg
+        try:
+            result = fn(*args)
+        except BaseException as err:  # noqa: BLE001 - reported to the parent, never lost
+            reply = ("error", index, f"{type(err).__name__}: {err}\n"
+                                     f"{traceback.format_exc(limit=8)}")
+        else:
+            reply = ("done", index, result)
+        try:
+            conn.send(reply)
+        except (EOFError, OSError):
+            return
+
+
+def describe_exit(code: int | None) -> str:
+    """A worker's exit code in words: the signal that killed it, or its exit status."""
+    if code is None:
+        return "stopped answering"
+    if code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f"signal {-code}"
+        extra = {"SIGSEGV": " (segmentation fault)", "SIGKILL": " (killed, e.g. kill -9 or "
+                 "the out-of-memory killer)", "SIGBUS": " (bus error)",
+                 "SIGABRT": " (aborted)"}.get(name, "")
+        return f"was killed by {name}{extra}"
+    return f"exited with status {code}"
+
+
+@dataclass
+class _Worker:
+    process: Any
+    conn: connection.Connection
+    index: int | None = None       # the job it runs
+    progress: int = 0              # progress it reported for that job
+
+
+@dataclass
+class PoolReport:
+    retried: dict[int, list[str]] = field(default_factory=dict)  # job index -> deaths
+
+
+class Pool:
+    """Run ``fn(*args)`` for each item of ``jobs`` on ``workers`` processes.
+
+    Callbacks (all in the calling thread): ``on_done(index, result)``; ``on_error(index,
+    text)`` when the job raised (not retried: an exception is deterministic) or when its
+    worker died more than ``retries`` times; ``on_progress(steps)`` for what workers report
+    (negative when a dead worker's job is rolled back); ``on_retry(index, reason, attempt)``.
+    An exception raised by a callback stops the pool (every worker is killed) and propagates.
+    """
+
+    def __init__(self, workers: int, *, initializer: Callable[..., None] | None = None,
+                 initargs: tuple = (), env: dict[str, str] | None = None,
+                 retries: int = RETRIES) -> None:
+        import multiprocessing as mp
+        self.ctx = mp.get_context("spawn")
+        self.size = max(1, workers)
+        self.initializer = initializer
+        self.initargs = initargs
+        self.env = env or {}
+        self.retries = retries
+        self.workers: list[_Worker] = []
+
+    # ------------------------------------------------------------ workers
+
+    def _start(self) -> _Worker:
+        parent, child = self.ctx.Pipe(duplex=True)
+        proc = self.ctx.Process(target=_worker_main, name="rewardlab-worker", daemon=True,
+                                args=(child, os.getpid(), self.initializer, self.initargs))
+        with environment(self.env):
+            proc.start()
+        child.close()  # ours is the parent end: the worker sees EOF when we close it or die
+        w = _Worker(proc, parent)
+        self.workers.append(w)
+        return w
+
+    def _discard(self, w: _Worker) -> None:
+        with contextlib.suppress(Exception):
+            w.conn.close()
+        if w.process.is_alive():
+            w.process.kill()
+        w.process.join(timeout=SHUTDOWN_GRACE_S)
+        if w in self.workers:
+            self.workers.remove(w)
+
+    def close(self, graceful: bool = True) -> None:
+        """Stop every worker: ask (close the pipe), wait a little, then kill."""
+        workers = list(self.workers)
+        for w in workers:
+            if graceful and w.index is None:
+                with contextlib.suppress(Exception):
+                    w.conn.send(None)
+            with contextlib.suppress(Exception):
+                w.conn.close()
+        deadline = time.monotonic() + (SHUTDOWN_GRACE_S if graceful else 0.0)
+        for w in workers:
+            if graceful:
+                w.process.join(timeout=max(0.0, deadline - time.monotonic()))
+            if w.process.is_alive():
+                w.process.kill()
+            w.process.join(timeout=SHUTDOWN_GRACE_S)
+        self.workers.clear()
+
+    # ------------------------------------------------------------ running
+
+    def run(self, jobs: Sequence[tuple[Callable[..., Any], tuple]], *,
+            on_done: Callable[[int, Any], None], on_error: Callable[[int, str], None],
+            on_progress: Callable[[int], None] = lambda steps: None,
+            on_retry: Callable[[int, str, int], None] | None = None) -> PoolReport:
+        report = PoolReport()
+        pending: deque[int] = deque(range(len(jobs)))
+        deaths: dict[int, list[str]] = {}
+        ok = False
+        try:
+            while pending or any(w.index is not None for w in self.workers):
+                # hand out work: idle workers first, then fresh ones up to the pool size
+                for w in [w for w in self.workers if w.index is None]:
+                    if not pending:
+                        break
+                    self._assign(w, pending.popleft(), jobs)
+                while pending and len(self.workers) < self.size:
+                    self._assign(self._start(), pending.popleft(), jobs)
+                busy = {w.conn: w for w in self.workers if w.index is not None}
+                sentinels = {w.process.sentinel: w for w in busy.values()}
+                ready = connection.wait([*busy, *sentinels], timeout=POLL_S)
+                dead: list[_Worker] = []
+                for obj in ready:
+                    w = busy.get(obj) or sentinels[obj]
+                    if w in dead:
+                        continue
+                    if not self._drain(w, on_done, on_error, on_progress):
+                        dead.append(w)
+                for w in dead:
+                    index, rolled = w.index, w.progress
+                    w.index = None
+                    reason = describe_exit(w.process.exitcode if not w.process.is_alive()
+                                           else None)
+                    self._discard(w)
+                    if index is None:
+                        continue  # died between jobs: nothing lost
+                    if rolled:
+                        on_progress(-rolled)
+                    deaths.setdefault(index, []).append(reason)
+                    if len(deaths[index]) <= self.retries:
+                        report.retried[index] = deaths[index]
+                        if on_retry is not None:
+                            on_retry(index, reason, len(deaths[index]) + 1)
+                        pending.appendleft(index)  # again at once, on a fresh worker
+                    else:
+                        on_error(index, f"its worker process {reason}, "
+                                        f"{len(deaths[index])} times (every attempt)")
+            ok = True
+        finally:
+            self.close(graceful=ok)
+        return report
+
+    def _assign(self, w: _Worker, index: int, jobs: Sequence[tuple[Callable[..., Any], tuple]]
+                ) -> None:
+        fn, args = jobs[index]
+        w.index, w.progress = index, 0
+        try:
+            w.conn.send((index, fn, args))
+        except (pickle.PicklingError, TypeError, AttributeError):
+            w.index = None
+            raise
+        except (BrokenPipeError, EOFError, OSError):
+            pass  # the worker died already: its sentinel is ready, the job is retried
+
+    def _drain(self, w: _Worker, on_done: Callable[[int, Any], None],
+               on_error: Callable[[int, str], None], on_progress: Callable[[int], None]
+               ) -> bool:
+        """Read every message the worker has sent; False if it is dead."""
+        while True:
+            try:
+                if not w.conn.poll():
+                    break
+                kind, index, value = w.conn.recv()
+            except (EOFError, OSError):
+                return False
+            except Exception as err:  # noqa: BLE001 - e.g. a result that cannot be unpickled
+                index, w.index, w.progress = w.index, None, 0
+                if index is not None:
+                    on_error(index, f"its result could not be read: {type(err).__name__}: {err}")
+                return False  # the stream may be out of step: replace the worker
+            if kind == "progress":
+                w.progress += value
+                on_progress(value)
+                continue
+            w.index, w.progress = None, 0
+            if kind == "done":
+                on_done(index, value)
+            else:
+                on_error(index, value)
+        return w.process.is_alive()
