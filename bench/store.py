@@ -55,12 +55,19 @@ def cell_record(cell: ResolvedCell) -> dict[str, Any]:
             "axes": {k: v for k, v in cell.axes}, "document": cell.document}
 
 
+# files that `run` rewrites from the data when they are missing or corrupt (bench.repair)
+DERIVED = ("trajectory_info.json", "meta.json", "index.json")
+
+
 def _read_json(path: Path) -> Any:
     try:
         return json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise ResultsError(f"results file {path} is corrupt ({type(err).__name__})",
-                           "delete it, or rerun with --force") from None
+        state = "missing" if isinstance(err, FileNotFoundError) else \
+            f"corrupt ({type(err).__name__})"
+        fix = ("rerun `rewardlab run` on its grid (with the same --out): it rewrites it from the "
+               "stored data" if path.name in DERIVED else "delete it, or rerun with --force")
+        raise ResultsError(f"results file {path} is {state}", fix) from None
 
 
 def prepare_cell(out: Path, cell: ResolvedCell) -> Path:
@@ -178,17 +185,26 @@ def write_errors(folder: Path, errors: list[dict[str, Any]]) -> None:
         path.unlink(missing_ok=True)
 
 
-def write_index(out: Path, grid_name: str, grid_source: str,
-                cells: Iterable[ResolvedCell]) -> None:
-    """The grid-level index: the cells of the grid as last run, with their axis values, so one
-    call loads a grid. Cell folders of earlier versions of the grid stay (a cache) unindexed."""
+def index_files(out: Path, grid_name: str, grid_source: str,
+                cells: Iterable[ResolvedCell]) -> dict[Path, str]:
+    """The grid-level files (path -> text) that :func:`write_index` writes."""
     gdir = grid_dir(out, grid_name)
     entries = [{"key": c.key, "label": c.label, "axes": {k: v for k, v in c.axes},
                 "plant": c.document["plant"]["name"], "learner": c.document["learner"]["name"],
                 "reward": c.document["reward"]["name"]} for c in cells]
-    atomic.write_text(gdir / "index.json", json.dumps({"grid": grid_name, "cells": entries},
-                                                      indent=2) + "\n")
-    atomic.write_text(gdir / "grid.toml", grid_source)
+    return {gdir / "index.json": json.dumps({"grid": grid_name, "cells": entries},
+                                            indent=2) + "\n",
+            gdir / "grid.toml": grid_source}
+
+
+def write_index(out: Path, grid_name: str, grid_source: str,
+                cells: Iterable[ResolvedCell]) -> None:
+    """The grid-level index: the cells of the grid as last run, with their axis values, so one
+    call loads a grid. Cell folders of earlier versions of the grid stay (a cache) unindexed.
+    A file that already holds what would be written is left alone (a complete results folder
+    stays untouched, and may be read-only)."""
+    for path, text in index_files(out, grid_name, grid_source, cells).items():
+        atomic.write_text_if_changed(path, text)
 
 
 # ---------------------------------------------------------------- reading

@@ -1,0 +1,96 @@
+"""Derived files of a results folder that ``run`` rewrites when they are missing or corrupt.
+
+A cell's Parquet files are the data; ``trajectory_info.json`` (what the metrics need besides the
+arrays) and ``meta.json`` (provenance) are derived, and used to be written only next to newly
+computed seeds: a complete cell that lost one (a kill between renames, a hand edit, a disk
+that lied) said "nothing to compute" forever while ``claims`` and ``report`` failed on it.
+:func:`problems` finds them (reading only, so a complete folder needs no lock and may be
+read-only); :func:`repair` rewrites them atomically:
+
+- ``trajectory_info.json`` from the cell's plant (``dt``, names, units, which states wrap), the
+  column order of one stored seed's step table (reward components, events) and the cell's
+  schedule: exactly what the runner wrote (the same canonical JSON);
+- ``meta.json`` from this run's provenance, marked ``"repaired": true`` (the original wall time
+  is lost).
+
+``index.json`` and ``grid.toml`` are rewritten by every run that writes, and left alone when
+they already hold what it would write (:func:`bench.atomic.write_text_if_changed`).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from bench import atomic, store
+from bench.config import canonical_json
+
+INFO = "trajectory_info.json"
+META = "meta.json"
+INFO_KEYS = ("dt", "state_names", "state_units", "action_names", "action_units",
+             "component_names", "trials", "steps")
+
+
+def _json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None
+
+
+def problems(folder: Path) -> list[str]:
+    """Names of the derived files of a cell folder that are missing or corrupt (only for a
+    cell with stored seeds: an empty cell gets them with its first seed)."""
+    folder = Path(folder)
+    if not store.completed_seeds(folder, check=False):
+        # no data yet: the first stored seed writes trajectory_info.json, unless a corrupt one
+        # is in the way
+        exists = (folder / INFO).exists()
+        return [INFO] if exists and not isinstance(_json(folder / INFO), dict) else []
+    bad = []
+    info = _json(folder / INFO)
+    if not isinstance(info, dict) or any(k not in info for k in INFO_KEYS):
+        bad.append(INFO)
+    if not isinstance(_json(folder / META), dict):
+        bad.append(META)
+    return bad
+
+
+def trajectory_info(folder: Path, cell: Any) -> dict[str, Any]:
+    """The runner's ``Trajectories.info`` of ``cell``, rebuilt without running it."""
+    import pyarrow.parquet as pq
+
+    from bench.grid import build_plugins
+    classes, configs = build_plugins(cell.document)
+    plant = classes["plant"](configs["plant"])
+    sspec, aspec = plant.state_spec, plant.action_spec
+    seed = min(store.completed_seeds(folder, check=False))
+    columns = pq.read_schema(store.seed_paths(folder, seed)[0]).names
+    components = [c[len("reward."):] for c in columns if c.startswith("reward.")]
+    events = tuple(getattr(plant, "event_names", ()))
+    return {
+        "dt": float(plant.dt),
+        "state_names": list(sspec.names), "state_units": list(sspec.units),
+        "state_wrap": list(sspec.wrap),
+        "action_names": list(aspec.names), "action_units": list(aspec.units),
+        "component_names": components, "event_names": list(events),
+        "gamma": cell.discount, "trials": cell.trials, "steps": cell.steps,
+        "continuing": cell.continuing, "greedy_final": cell.greedy_final,
+    }
+
+
+def repair(folder: Path, cell: Any, provenance: dict[str, Any]) -> list[str]:
+    """Rewrite what :func:`problems` names; returns those names."""
+    folder = Path(folder)
+    bad = problems(folder)
+    if INFO in bad and not store.completed_seeds(folder, check=False):
+        (folder / INFO).unlink(missing_ok=True)
+    elif INFO in bad:
+        atomic.write_text(folder / INFO, canonical_json(trajectory_info(folder, cell)) + "\n")
+    if META in bad:
+        store.write_meta(folder, {**provenance, "grid": cell.grid, "key": cell.key,
+                                  "repaired": True, "seeds_computed": [],
+                                  "finished_unix": round(time.time(), 3)})
+    return bad
