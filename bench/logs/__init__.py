@@ -6,9 +6,22 @@
     OUT/<grid>/<key>/logs/seeds-000000-000024.mcap   MCAP, JSON messages, see bench.logs.mcap_log
 
 Both are written by the parent process from the job's arrays right after its Parquet files
-(``bench.executor.run_grid``), to a temporary name renamed when complete (``bench.atomic``):
-a kill leaves either no file or a complete one, plus at most a stray ``.*.tmp`` file that the
-next run deletes before it rewrites what that file should have held (see below).
+(``bench.executor.run_grid``), like them: to a temporary name, checked with a real reader
+(``rerun.chunk.RrdReader`` for a recording, the ``mcap`` reader's summary and footer for MCAP),
+then renamed (``bench.atomic``): a kill leaves either no file or a complete one, plus at most a
+stray ``.*.tmp`` file that the next run deletes before it rewrites what that file should have
+held (see below). Recordings are written in a child process (:mod:`bench.logs.isolated`): a
+Rerun file writer that cannot finish (a full disk can leave its flush waiting forever) is
+killed after a bound instead of hanging the run.
+
+Failures. A write the storage refuses (full disk, file-size limit, read-only folder: the
+errno, or for a recording what the child's Rerun reported and the free space) stops the run
+with one line, exit 2 (:class:`bench.atomic.StorageError`): the next write would fail the same
+way. Any other failure (a writer that raises, dies or stalls) leaves the results intact, prints
+one warning line and becomes an error record of that log (``errors.json`` of the cell, with
+``"log"``); the next run writes the missing file. Existing files are checked at the start of
+every run (the Rerun header and footer, the MCAP magic at both ends): a file cut short under
+its final name (by an older version, or a disk that lied) counts as stale and is rewritten.
 
 Modes (``rewardlab run --log``): ``all`` every step of every trial; ``final`` the final
 (greedy) trial's steps and the learning curve of every trial; ``none`` no logs. A
@@ -151,12 +164,55 @@ def _writer(fmt: str) -> Any:
     return mcap_log.write
 
 
+def complete(path: Path, fmt: str) -> bool:
+    """A cheap structural check of a log file under its final name (no full read)."""
+    if fmt == "rrd":
+        from bench.logs.isolated import rrd_complete
+        return rrd_complete(path)
+    return mcap_complete(path)
+
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def mcap_complete(path: Path) -> bool:
+    """The MCAP magic at the start and at the end (after the footer), as the spec puts them."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(len(MCAP_MAGIC))
+            fh.seek(0, os.SEEK_END)
+            if fh.tell() < 2 * len(MCAP_MAGIC):
+                return False
+            fh.seek(-len(MCAP_MAGIC), os.SEEK_END)
+            tail = fh.read()
+    except OSError:
+        return False
+    return head == MCAP_MAGIC and tail == MCAP_MAGIC
+
+
+def check_mcap(path: Path) -> None:
+    """A written MCAP as the ``mcap`` reader sees it: magic, footer and summary (statistics)."""
+    from mcap.reader import make_reader
+    if not mcap_complete(path):
+        raise ValueError(f"{path.name} is not a complete MCAP file (magic missing)")
+    try:
+        with open(path, "rb") as fh:
+            summary = make_reader(fh).get_summary()
+    except Exception as err:  # noqa: BLE001 - any reader error means not complete
+        raise ValueError(f"{path.name} does not read back as MCAP "
+                         f"({type(err).__name__}: {err})") from None
+    if summary is None or summary.statistics is None:
+        raise ValueError(f"{path.name} has no MCAP summary")
+
+
 def write_files(folder: Path, cell: ResolvedCell, traj: Trajectories, fmt: str, mode: str,
-                versions: dict[str, str]) -> list[Path]:
-    """Write ``traj``'s seeds as one file per run of consecutive seeds; returns the paths."""
+                versions: dict[str, str], write: Any = None) -> list[Path]:
+    """Write ``traj``'s seeds as one file per run of consecutive seeds; returns the paths.
+    ``write(tmp, traj, ctx)`` replaces the format's writer (the Rerun child process)."""
     from bench import atomic, store
     from bench.config import canonical_json
-    write = _writer(fmt)
+    write = write or _writer(fmt)
+    check = check_mcap if fmt == "mcap" else _check_rrd_cheap
     position = {int(s): i for i, s in enumerate(traj.seeds)}
     paths = []
     for run in runs(traj.seeds):
@@ -166,13 +222,23 @@ def write_files(folder: Path, cell: ResolvedCell, traj: Trajectories, fmt: str, 
                          cell_json=canonical_json(store.cell_record(cell)), first=run[0],
                          last=run[-1], mode=mode, versions=versions)
         path = log_dir(folder) / file_name(run[0], run[-1], fmt)
-        atomic.write_with(path, lambda tmp, part=part, ctx=ctx: write(tmp, part, ctx))
+        atomic.write_with(path, lambda tmp, part=part, ctx=ctx: write(tmp, part, ctx),
+                          check=check)
         paths.append(path)
     return paths
 
 
+def _check_rrd_cheap(path: Path) -> None:
+    # The child process read the recording back with RrdReader; this re-checks, without
+    # importing rerun here, that what is about to be renamed is still the whole file.
+    from bench.logs.isolated import rrd_complete
+    if not rrd_complete(path):
+        raise ValueError(f"{path.name} is not a complete recording (no footer)")
+
+
 def _warn(what: str, err: BaseException) -> None:
-    print(f"rewardlab: warning: could not write {what} ({type(err).__name__}: {err}); "
+    text = " ".join(f"{type(err).__name__}: {err}".split())
+    print(f"rewardlab: warning: could not write {what} ({text}); "
           f"the results are stored, rerun to write the log", file=sys.stderr)
 
 
@@ -185,7 +251,10 @@ class _Pending:
 
 
 class GridLogs:
-    """The logs of one run of a grid: :meth:`prepare` at the start, :meth:`write` per job."""
+    """The logs of one run of a grid: :meth:`prepare` at the start, :meth:`write` per job,
+    :meth:`close` at the end (stops the Rerun writer process). :meth:`needs_work` tells, without
+    writing, whether :meth:`prepare` would change anything. Failed writes of logs are in
+    :attr:`errors` (cell index -> records)."""
 
     def __init__(self, out: Path, cells: Sequence[ResolvedCell],
                  missing: dict[int, list[int]], options: Options) -> None:
@@ -196,14 +265,66 @@ class GridLogs:
         self.options = options
         self.versions = meta.versions() if options.formats else {}
         self.pending: dict[tuple[int, str], list[_Pending]] = {}
+        self.errors: dict[int, list[dict[str, Any]]] = {}
+        self._rrd: Any = None
 
     def _folder(self, i: int) -> Path:
         from bench import store
         return store.cell_dir(self.out, self.cells[i])
 
+    def _scan(self, i: int, folder: Path, fmt: str, stored: set[int], redo: set[int]
+              ) -> tuple[list[Path], list[_Pending], set[int]]:
+        """(stale files, pending rewrites, orphan seeds) of one cell and format; reads only."""
+        files = log_files(folder, fmt)
+        seen: dict[int, int] = {}
+        for rng in files.values():
+            for s in rng or ():
+                seen[s] = seen.get(s, 0) + 1
+        enabled = fmt in self.options.formats
+        covered: set[int] = set()
+        pending: list[_Pending] = []
+        stale: list[Path] = []
+        for path, rng in files.items():
+            seeds = set(rng or ())
+            bad = (rng is None or bool(seeds & redo) or not seeds <= stored
+                   or any(seen[s] > 1 for s in seeds))
+            if not bad and not complete(path, fmt):
+                bad = True  # cut short under its final name: rewrite it from Parquet
+            if not bad:
+                covered |= seeds
+                continue
+            stale.append(path)
+            if enabled and seeds & redo:
+                pending.append(_Pending(seeds={s for s in seeds if s in stored or s in redo},
+                                        waiting=seeds & redo))
+        if not enabled:
+            return stale, [], set()
+        held = set().union(*(p.seeds for p in pending)) if pending else set()
+        return stale, pending, stored - redo - covered - held
+
+    def needs_work(self) -> bool:
+        """Whether :meth:`prepare` would delete or write a file (nothing is changed)."""
+        from bench import store
+        for i in range(len(self.cells)):
+            folder = self._folder(i)
+            d = log_dir(folder)
+            if not d.is_dir() and not self.options.formats:
+                continue
+            if d.is_dir() and any(d.glob(".*.tmp")):
+                return True
+            stored = store.completed_seeds(folder, check=False)
+            redo = self.missing.get(i, set())
+            for fmt in FORMATS:
+                stale, pending, orphans = self._scan(i, folder, fmt, stored, redo)
+                if stale or pending or orphans:
+                    return True
+        return False
+
     def prepare(self) -> None:
         """Delete temporary and stale files; write the files of uncovered stored seeds."""
         from bench import store
+        if "rrd" in self.options.formats and any(self.missing.values()):
+            self._rrd_writer()  # start the writer process now: its start-up overlaps the jobs
         for i in range(len(self.cells)):
             folder = self._folder(i)
             d = log_dir(folder)
@@ -214,43 +335,40 @@ class GridLogs:
             stored = store.completed_seeds(folder, check=False)
             redo = self.missing.get(i, set())
             for fmt in FORMATS:
-                self._prepare_format(i, folder, fmt, stored, redo)
+                stale, pending, orphans = self._scan(i, folder, fmt, stored, redo)
+                for path in stale:
+                    path.unlink(missing_ok=True)
+                if fmt not in self.options.formats:
+                    continue
+                self.pending[(i, fmt)] = pending
+                if orphans:
+                    self._from_parquet(i, folder, fmt, orphans)
 
-    def _prepare_format(self, i: int, folder: Path, fmt: str, stored: set[int],
-                        redo: set[int]) -> None:
-        files = log_files(folder, fmt)
-        seen: dict[int, int] = {}
-        for rng in files.values():
-            for s in rng or ():
-                seen[s] = seen.get(s, 0) + 1
-        enabled = fmt in self.options.formats
-        covered: set[int] = set()
-        pending: list[_Pending] = []
-        for path, rng in files.items():
-            seeds = set(rng or ())
-            stale = (rng is None or bool(seeds & redo) or not seeds <= stored
-                     or any(seen[s] > 1 for s in seeds))
-            if not stale:
-                covered |= seeds
-                continue
-            path.unlink(missing_ok=True)
-            if enabled and seeds & redo:
-                pending.append(_Pending(seeds={s for s in seeds if s in stored or s in redo},
-                                        waiting=seeds & redo))
-        if not enabled:
-            return
-        self.pending[(i, fmt)] = pending
-        held = set().union(*(p.seeds for p in pending)) if pending else set()
-        orphans = stored - redo - covered - held
-        if orphans:
-            self._from_parquet(i, folder, fmt, orphans)
+    def close(self) -> None:
+        if self._rrd is not None:
+            self._rrd.stop()
+            self._rrd = None
+
+    def _rrd_writer(self) -> Any:
+        if self._rrd is None:
+            from bench.logs.isolated import RrdWriter
+            self._rrd = RrdWriter()
+            self._rrd.start()
+        return self._rrd
 
     def _write(self, i: int, folder: Path, traj: Trajectories, fmt: str) -> None:
+        from bench.atomic import StorageError
+        write = self._rrd_writer().write if fmt == "rrd" else None
         try:
-            write_files(folder, self.cells[i], traj, fmt, self.options.mode, self.versions)
+            write_files(folder, self.cells[i], traj, fmt, self.options.mode, self.versions,
+                        write=write)
+        except StorageError:
+            raise  # the storage refused a write: stop the run (one line, exit 2)
         except Exception as err:  # noqa: BLE001 - a log must never lose the results
             seeds = [int(s) for s in traj.seeds]
             _warn(f"the {fmt} log of seeds {min(seeds)}-{max(seeds)} in {folder}", err)
+            self.errors.setdefault(i, []).append(
+                {"seeds": seeds, "log": fmt, "error": f"{type(err).__name__}: {err}"})
 
     def _from_parquet(self, i: int, folder: Path, fmt: str, seeds: Iterable[int]) -> None:
         from bench import store
@@ -259,6 +377,8 @@ class GridLogs:
                 traj = store.load_trajectories(folder, run)
             except Exception as err:  # noqa: BLE001 - a log must never lose the results
                 _warn(f"the {fmt} log of seeds {run[0]}-{run[-1]} in {folder}", err)
+                self.errors.setdefault(i, []).append(
+                    {"seeds": run, "log": fmt, "error": f"{type(err).__name__}: {err}"})
                 continue
             self._write(i, folder, traj, fmt)
 
@@ -273,17 +393,17 @@ class GridLogs:
 
         for fmt in self.options.formats:
             pending = self.pending.setdefault((i, fmt), [])
-            complete = []
+            complete_ = []
             for p in pending:
                 if p.waiting & done:
                     p.waiting -= done
                     if not p.waiting:
-                        complete.append(p)
+                        complete_.append(p)
             held = set().union(*(p.seeds for p in pending)) if pending else set()
             own = done - held
             if own:
                 self._write(i, folder, rows(own), fmt)
-            for p in complete:
+            for p in complete_:
                 pending.remove(p)
                 if p.seeds <= done:  # e.g. --force with the same chunks: all in memory
                     self._write(i, folder, rows(p.seeds), fmt)
