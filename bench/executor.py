@@ -3,6 +3,19 @@
 Results are written by this (the parent) process as jobs finish, one seed at a time, so a crash
 loses at most the jobs that were running. Row i of a batch depends on its seed alone, so the
 chunking and the number of workers never change a number.
+
+Order of a run (:func:`run_grid`): everything is checked before anything is written (the grid,
+every cell's plugins built for one experiment, the memory of every job: :mod:`bench.validate`;
+the results already stored); if nothing is missing, stale or damaged, nothing is written at all
+(so a complete folder may be read-only) and no lock is taken. Otherwise the grid's results
+folder is locked (:mod:`bench.lock`), what is missing is computed again under the lock (another
+writer may have stored seeds meanwhile), derived files are repaired (:mod:`bench.repair`), and
+the jobs run in a pool of our own (:mod:`bench.pool`): every job in a worker process, also with
+``--workers 1``, so a worker that dies (``kill -9``, a plugin that segfaults or calls
+``os._exit``) costs only its own job, which is retried on a fresh worker and then becomes an
+error record. (The price of ``--workers 1`` in a child process: about a second of start-up per
+run; in exchange a crashing plugin cannot take the run down with it.) A write that the storage
+refuses stops the run with one line (:class:`bench.atomic.StorageError`).
 """
 
 from __future__ import annotations
@@ -10,17 +23,15 @@ from __future__ import annotations
 import contextlib
 import heapq
 import math
-import multiprocessing as mp
 import os
 import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from bench import atomic, logs, meta, store
+from bench import atomic, lock, logs, meta, repair, store, validate
 from bench.errors import RewardlabError
 from bench.grid import Grid, ResolvedCell, resolve_all
 from bench.progress import Progress
@@ -54,6 +65,9 @@ class RunSummary:
     computed: dict[str, list[int]] = field(default_factory=dict)
     skipped: dict[str, int] = field(default_factory=dict)
     errors: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+    log_errors: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+    retried: int = 0          # jobs run again because their worker died
+    repaired: dict[str, list[str]] = field(default_factory=dict)  # cell key -> files rewritten
     wall: float = 0.0
 
     @property
@@ -135,12 +149,33 @@ def execute_job(cell: ResolvedCell, job: Job,
     return JobOutcome(job, trajectories=traj, wall=time.perf_counter() - start)
 
 
+def _isolated_job(cell: ResolvedCell, job: Job,
+                  plugins: dict[tuple[str, str], Any]) -> JobOutcome:
+    """:func:`execute_job` in a pool worker, with the plugins the parent registered in-process
+    (tests, notebooks) known there too (pickled by reference)."""
+    if plugins:
+        from bench import registry
+        registry.install(plugins)
+    return execute_job(cell, job)
+
+
 # ------------------------------------------------------------------ orchestration
 
-def prepare(grid: Grid, out: Path, force: bool) -> tuple[list[ResolvedCell], dict[int, list[int]],
-                                                         dict[str, int]]:
+def check_out(out: Path) -> None:
+    """``--out`` must be a folder (or not exist yet, below a folder)."""
+    out = Path(out)
+    for p in (out, *out.parents):
+        if p.exists():
+            if not p.is_dir():
+                raise RewardlabError(f"--out {out}: {p} is a file, not a folder",
+                                     "give a folder for the results (it is created if needed)")
+            return
+
+
+def prepare(grid: Grid, out: Path, force: bool, cells: list[ResolvedCell] | None = None
+            ) -> tuple[list[ResolvedCell], dict[int, list[int]], dict[str, int]]:
     """Resolve and check everything; raises before anything is written."""
-    cells = resolve_all(grid)
+    cells = resolve_all(grid) if cells is None else cells
     seeds = list(range(grid.experiments))
     missing: dict[int, list[int]] = {}
     skipped: dict[str, int] = {}
@@ -160,14 +195,18 @@ def prepare(grid: Grid, out: Path, force: bool) -> tuple[list[ResolvedCell], dic
 
 def run_grid(grid: Grid, out: Path, workers: int | None = None, force: bool = False,
              progress: str = "auto", log: str = "all", rerun: bool = True, mcap: bool = True,
-             executor: str = "local", scheduler: str | None = None) -> RunSummary:
+             executor: str = "local", scheduler: str | None = None, wait: float = 0.0,
+             memory_limit: str | int | None = None) -> RunSummary:
     """Run every missing (cell, seed) of ``grid`` into ``out``.
 
     ``log`` ('all', 'final', 'none'), ``rerun`` and ``mcap`` choose the viewer logs that are
-    written beside the Parquet files of each job (see :mod:`bench.logs`)."""
+    written beside the Parquet files of each job (see :mod:`bench.logs`). ``wait``: seconds to
+    wait for another writer of the same grid folder (then exit 2, :mod:`bench.lock`);
+    ``memory_limit``: bytes or a size such as ``'8GiB'`` (:mod:`bench.validate`)."""
     out = Path(out)
     if executor not in ("local", "dask"):
         raise RewardlabError(f"unknown executor '{executor}'", "use local or dask")
+    check_out(out)
     if executor == "dask":
         from bench.dask_executor import _require_distributed, check_scheduler
         _require_distributed()  # fail before anything is written
@@ -175,14 +214,57 @@ def run_grid(grid: Grid, out: Path, workers: int | None = None, force: bool = Fa
             check_scheduler(scheduler)
     log_options = logs.Options(log, rerun, mcap)
     workers = workers or os.cpu_count() or 1
-    cells, missing, skipped = prepare(grid, out, force)
+    limit = validate.memory_limit(memory_limit)
+    cells = resolve_all(grid)
+    probes = validate.check_plugins(cells)
+    cells, missing, skipped = prepare(grid, out, force, cells)
+    validate.check_memory(cells, probes, plan(missing, workers), workers, limit)
+    if not _needs_writing(grid, out, cells, missing, log_options):
+        # complete and intact: write nothing (not even index.json), take no lock
+        return RunSummary(grid=grid.name, out=out, cells=cells, skipped=skipped)
+    gdir = store.grid_dir(out, grid.name)
+    with lock.locked(gdir, wait=wait):
+        # under the lock: seeds that another writer stored meanwhile are not computed again
+        cells, missing, skipped = prepare(grid, out, force, cells)
+        return _run_locked(grid, out, cells, missing, skipped, workers, progress, log_options,
+                           executor, scheduler)
+
+
+def _needs_writing(grid: Grid, out: Path, cells: list[ResolvedCell],
+                   missing: dict[int, list[int]], log_options: logs.Options) -> bool:
+    """Whether a run would change anything in the results folder (reads only)."""
+    if any(missing.values()):
+        return True
+    for path, text in store.index_files(out, grid.name, grid.source, cells).items():
+        try:
+            if path.read_text(encoding="utf-8") != text:
+                return True
+        except (OSError, UnicodeDecodeError):
+            return True
+    if atomic.stale(store.grid_dir(out, grid.name)):
+        return True
+    for cell in cells:
+        folder = store.cell_dir(out, cell)
+        if not (folder / "cell.json").exists() or (folder / "errors.json").exists():
+            return True
+        if repair.problems(folder):
+            return True
+    return logs.GridLogs(out, cells, missing, log_options).needs_work()
+
+
+def _run_locked(grid: Grid, out: Path, cells: list[ResolvedCell], missing: dict[int, list[int]],
+                skipped: dict[str, int], workers: int, progress: str, log_options: logs.Options,
+                executor: str, scheduler: str | None) -> RunSummary:
     summary = RunSummary(grid=grid.name, out=out, cells=cells, skipped=skipped)
     atomic.remove_stale(store.grid_dir(out, grid.name))
+    provenance = meta.provenance()
     for cell in cells:
-        store.prepare_cell(out, cell)
+        folder = store.prepare_cell(out, cell)
+        fixed = repair.repair(folder, cell, provenance)
+        if fixed:
+            summary.repaired[cell.key] = fixed
     store.write_index(out, grid.name, grid.source, cells)
     job_logs = logs.GridLogs(out, cells, missing, log_options)
-    job_logs.prepare()  # stray temporary and stale log files; logs of uncovered stored seeds
 
     jobs = plan(missing, workers)
     per_cell_left = {i: len(m) for i, m in missing.items()}
@@ -191,7 +273,6 @@ def run_grid(grid: Grid, out: Path, workers: int | None = None, force: bool = Fa
                    mode=progress)
     bar.cells = sum(1 for left in per_cell_left.values() if left == 0)
     bar.experiments = sum(skipped.values())
-    provenance = meta.provenance()
     walls: dict[int, float] = {}
     start = time.perf_counter()
 
@@ -216,57 +297,48 @@ def run_grid(grid: Grid, out: Path, workers: int | None = None, force: bool = Fa
         bar.finish_job(len(outcome.job.seeds), per_cell_left[outcome.job.cell] == 0)
 
     try:
+        job_logs.prepare()  # stray temporary and stale log files; logs of uncovered stored seeds
         if not jobs:
             pass
         elif executor == "dask":
             from bench.dask_executor import run_dask
             run_dask(cells, jobs, workers, scheduler, finish, bar.advance)
-        elif workers == 1:
-            for job in jobs:
-                finish(execute_job(cells[job.cell], job, progress=bar.advance))
         else:
-            _run_pool(cells, jobs, workers, bar, finish)
+            summary.retried = _run_local(cells, jobs, workers, bar, finish)
     finally:
         bar.close()
+        job_logs.close()
     summary.wall = time.perf_counter() - start
-    if not summary.errors:
-        for cell in cells:
-            store.write_errors(store.cell_dir(out, cell), [])
+    for i, records in job_logs.errors.items():
+        summary.log_errors[cells[i].key] = records
+    for cell in cells:  # errors.json holds this run's failures (jobs and logs), or nothing
+        records = summary.errors.get(cell.key, []) + summary.log_errors.get(cell.key, [])
+        path = store.cell_dir(out, cell) / "errors.json"
+        if records or path.exists():
+            store.write_errors(store.cell_dir(out, cell), records)
     return summary
 
 
-def _run_pool(cells: list[ResolvedCell], jobs: list[Job], workers: int, bar: Progress,
-              finish: Callable[[JobOutcome], None]) -> None:
-    ctx = mp.get_context("spawn")
-    queue = ctx.Queue()
-    pool_args = dict(max_workers=min(workers, len(jobs)), mp_context=ctx,
-                     initializer=_init_worker, initargs=(queue,))
-    with one_blas_thread(), ProcessPoolExecutor(**pool_args) as pool:
-        pending: dict[Future, Job] = {pool.submit(execute_job, cells[j.cell], j): j
-                                      for j in jobs}
-        try:
-            while pending:
-                done, _ = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
-                _drain(queue, bar)
-                for fut in done:
-                    job = pending.pop(fut)
-                    try:
-                        outcome = fut.result()
-                    except Exception as err:  # noqa: BLE001 - e.g. a worker killed by the OS
-                        outcome = JobOutcome(job, error=f"worker failed: "
-                                                        f"{type(err).__name__}: {err}")
-                    finish(outcome)
-            _drain(queue, bar)
-        except BaseException:
-            for fut in pending:
-                fut.cancel()
-            raise
+def _run_local(cells: list[ResolvedCell], jobs: list[Job], workers: int, bar: Progress,
+               finish: Callable[[JobOutcome], None]) -> int:
+    """Run ``jobs`` on a :class:`bench.pool.Pool`; returns how many were retried."""
+    from bench import pool, registry
+    plugins = registry.in_process()
+    calls = [(_isolated_job, (cells[j.cell], j, plugins)) for j in jobs]
 
+    def where(i: int) -> str:
+        j = jobs[i]
+        return f"cell {cells[j.cell].label}, seeds {j.seeds[0]}-{j.seeds[-1]}"
 
-def _drain(queue: Any, bar: Progress) -> None:
-    import queue as q
-    while True:
-        try:
-            bar.advance(queue.get_nowait())
-        except q.Empty:
-            return
+    def on_retry(i: int, reason: str, attempt: int) -> None:
+        bar.note(f"rewardlab: warning: the worker running {where(i)} {reason}; running that "
+                 f"job again on a fresh worker (attempt {attempt} of {pool.RETRIES + 1})")
+
+    def on_error(i: int, text: str) -> None:
+        finish(JobOutcome(jobs[i], error=f"worker failed: {text}"))
+
+    runner = pool.Pool(min(workers, len(jobs)), initializer=_init_worker,
+                       env={v: "1" for v in THREAD_VARS})
+    report = runner.run(calls, on_done=lambda i, outcome: finish(outcome), on_error=on_error,
+                        on_progress=bar.advance, on_retry=on_retry)
+    return len(report.retried)

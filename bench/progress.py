@@ -55,6 +55,13 @@ class Progress:
         elif self.mode == "lines":
             self._line()
 
+    def note(self, text: str) -> None:
+        """One line on the stream, above the bar if there is one."""
+        if self._bar is not None:
+            self._bar.write(text, file=self.stream)
+        else:
+            print(text, file=self.stream, flush=True)
+
     def _line(self) -> None:
         elapsed = time.monotonic() - self.start
         rate = self.steps / elapsed if elapsed > 0 else 0.0

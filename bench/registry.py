@@ -59,6 +59,33 @@ def load(kind: str, name: str) -> Any:
     return obj
 
 
+def in_process() -> dict[tuple[str, str], Any]:
+    """Plugins known to this process that are not entry points (registered by a test or a
+    notebook straight into the cache), which a worker process must be told about; only those
+    that can be pickled by reference (module-level classes)."""
+    import pickle
+    out = {}
+    for (kind, name), klass in list(_cache.items()):
+        try:
+            eps = _entry_points(kind)
+        except PluginError:
+            continue
+        if name in eps and eps[name].value == f"{klass.__module__}:{klass.__qualname__}":
+            continue
+        try:
+            pickle.dumps(klass)
+        except Exception:  # noqa: BLE001 - a local class: the worker reports it as unknown
+            continue
+        out[(kind, name)] = klass
+    return out
+
+
+def install(plugins: dict[tuple[str, str], Any]) -> None:
+    """Make ``plugins`` (from :func:`in_process` of the parent) known in this process."""
+    for key, klass in plugins.items():
+        _cache.setdefault(key, klass)
+
+
 def target(kind: str, name: str) -> str:
     """The ``module:attr`` an entry point names (for error messages and meta.json)."""
     eps = _entry_points(kind)
