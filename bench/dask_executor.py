@@ -29,19 +29,68 @@ def _require_distributed() -> Any:
     return distributed
 
 
-def check_scheduler(address: str) -> None:
-    """Fail fast (before anything is written) if the scheduler's TCP port does not answer."""
+PROBE_TIMEOUT_S = 10.0
+
+
+def check_scheduler(address: str, timeout: float = PROBE_TIMEOUT_S) -> None:
+    """Fail fast, before anything is written, unless a Dask scheduler answers at ``address``.
+
+    A TCP connection is not enough: anything listening on the port accepts it, and
+    ``distributed.Client(timeout=...)`` bounds only the connection, not the handshake that
+    follows, so a server that never answers it (an HTTP server) hangs the client forever. The
+    probe asks for the scheduler's identity over Dask's own protocol, all of it (connect,
+    handshake, reply) bounded by ``timeout`` seconds."""
     import socket
     from urllib.parse import urlparse
+    bad = RewardlabError(f"scheduler address '{address}' is not tcp://HOST:PORT",
+                         "give e.g. --scheduler tcp://127.0.0.1:8786")
     url = urlparse(address if "://" in address else f"tcp://{address}")
-    if url.scheme not in ("tcp", "tls") or not url.hostname or not url.port:
-        raise RewardlabError(f"scheduler address '{address}' is not tcp://HOST:PORT",
-                             "give e.g. --scheduler tcp://127.0.0.1:8786")
     try:
-        socket.create_connection((url.hostname, url.port), timeout=5).close()
+        port = url.port
+    except ValueError:  # e.g. tcp://127.0.0.1:99999: "Port out of range 0-65535"
+        raise RewardlabError(f"scheduler address '{address}' has an invalid port (1-65535)",
+                             "give e.g. --scheduler tcp://127.0.0.1:8786") from None
+    if url.scheme not in ("tcp", "tls") or not url.hostname or not port:
+        raise bad
+    try:
+        socket.create_connection((url.hostname, port), timeout=5).close()
     except OSError as err:
         raise RewardlabError(f"cannot reach the Dask scheduler at {address}: {err}",
                              "start it (dask scheduler) or check the address") from None
+    if url.scheme != "tcp":
+        return  # tls needs the cluster's certificates: the client checks it
+    info = _identity(f"tcp://{url.hostname}:{port}", timeout)
+    if not isinstance(info, dict) or info.get("type") != "Scheduler":
+        kind = info.get("type") if isinstance(info, dict) else None
+        raise RewardlabError(
+            f"{address} is {'a Dask ' + str(kind) if kind else 'not a Dask scheduler'}, not "
+            f"a scheduler", "give the scheduler's address (dask scheduler prints it)")
+
+
+def _identity(address: str, timeout: float) -> Any:
+    """The server's answer to Dask's ``identity`` request, or a RewardlabError."""
+    import asyncio
+    distributed = _require_distributed()
+
+    async def ask() -> Any:
+        remote = distributed.core.rpc(address, timeout=timeout)
+        try:
+            return await remote.identity()
+        finally:
+            await remote.close_rpc()
+
+    async def bounded() -> Any:
+        return await asyncio.wait_for(ask(), timeout)
+
+    try:
+        return asyncio.run(bounded())
+    except (asyncio.TimeoutError, TimeoutError):
+        problem = f"the server at {address} did not answer Dask's handshake within {timeout:g} s"
+    except Exception as err:  # noqa: BLE001 - any protocol failure: not a scheduler
+        problem = (f"the server at {address} does not speak Dask's protocol "
+                   f"({type(err).__name__}: {' '.join(str(err).split())[:200]})")
+    raise RewardlabError(f"{problem}: it is not a Dask scheduler",
+                         "give the scheduler's address (dask scheduler prints it)")
 
 
 def run_job_or_raise(cell: Any, job: Any) -> Any:
