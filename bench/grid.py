@@ -114,8 +114,27 @@ def _variant(axis: str, table: dict, where: str) -> dict:
         if len(parts) != 2 or parts[0] not in SECTIONS:
             raise GridError(f"{where}: override '{key}' in grid axis '{axis}' must be "
                             f"section.param", 'e.g. {"learner.sigma" = 0.5}')
+        if key in flat:  # "learner.sigma" = 1 and learner = {sigma = 2} in one table
+            raise GridError(f"{where}: a table of grid axis '{axis}' sets '{key}' twice",
+                            "set each parameter once per table")
         flat[key] = value
     return flat
+
+
+def _check_conflicts(axes: list[tuple[str, tuple]], where: str) -> None:
+    """Two axes that can set the same parameter: the later would win silently in the cells
+    where both do, and the cell label would name a value that was not used."""
+    owner: dict[tuple[str, str], str] = {}
+    for axis, values in axes:
+        keys = {(sec, param) for v in values for sec, param, _ in _overrides(axis, v)}
+        for key in sorted(keys):
+            if key in owner and owner[key] != axis:
+                raise GridError(f"{where}: grid axes '{owner[key]}' and '{axis}' both set "
+                                f"{key[0]}.{key[1]} (the later would win silently and the "
+                                f"cell label would be wrong)",
+                                "set each parameter in one axis only (e.g. move its values "
+                                "into the variant tables)")
+            owner[key] = axis
 
 
 def _overrides(axis: str, value: Any) -> list[tuple[str, str, Any]]:
@@ -246,6 +265,7 @@ class Grid:
                 raise GridError(f"{where}: grid axis '{axis}' repeats a value",
                                 "list each value once")
             axes.append((axis, tuple(values)))
+        _check_conflicts(axes, where)
         return cls(name=name, description=description, base_seed=seed,
                    experiments=experiments, trials=trials, steps=steps, discount=float(discount),
                    continuing=flags["continuing"], greedy_final=flags["greedy_final"],
