@@ -51,11 +51,25 @@ def cell_metrics(results: Path, grid: str, base_seed: int) -> dict[str, dict[str
 
 
 def _previous(out: Path, date: str) -> tuple[str, dict[str, Any]] | None:
+    """The latest readable summary up to ``date``; a corrupt one (a night killed before the
+    summaries were written atomically, a disk that lied) is skipped with a warning line, so it
+    never blocks the nights after it."""
+    import sys
     nights = sorted(p.parent.name for p in out.glob("*/summary.json") if p.parent.name <= date)
-    if not nights:
-        return None
-    name = nights[-1]
-    return name, json.loads((out / name / "summary.json").read_text())
+    for name in reversed(nights):
+        path = out / name / "summary.json"
+        try:
+            doc = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, ValueError) as err:
+            doc, why = None, type(err).__name__
+        else:
+            why = "not a summary"
+        if isinstance(doc, dict) and isinstance(doc.get("claims"), dict) and isinstance(
+                doc.get("metrics"), dict):
+            return name, doc
+        print(f"rewardlab: warning: skipping the corrupt summary {path} ({why}); comparing "
+              f"with the night before it", file=sys.stderr)
+    return None
 
 
 def _overlap(a: list[float], b: list[float]) -> bool:
@@ -94,11 +108,23 @@ def compare(previous: dict[str, Any], current: dict[str, Any]) -> tuple[list[str
 
 def nightly(grids: list[str], out: Path, force: bool = False, date: str | None = None,
             workers: int | None = None, progress: str = "auto",
-            claims_files: dict[str, Path] | None = None, log: str = "final") -> dict[str, Any]:
-    from reports.report import REPORTED, build
+            claims_files: dict[str, Path] | None = None, log: str = "final",
+            wait: float = 0.0) -> dict[str, Any]:
+    from bench import lock
+    from bench.executor import check_out
     out = Path(out)
     date = date or dt.datetime.now(dt.timezone.utc).date().isoformat()
     loaded = [Grid.load(g) for g in grids]  # every grid validated before anything runs
+    check_out(out)
+    # One night at a time per folder: it writes DIR/<date>/ besides the grids' results (which
+    # run_grid locks on its own).
+    with lock.locked(out, wait=wait, what="nightly folder"):
+        return _night(loaded, out, date, force, workers, progress, claims_files, log)
+
+
+def _night(loaded: list[Grid], out: Path, date: str, force: bool, workers: int | None,
+           progress: str, claims_files: dict[str, Path] | None, log: str) -> dict[str, Any]:
+    from reports.report import REPORTED, build
     results = out / "results"
     night = out / date
     summary: dict[str, Any] = {"date": date, "grids": {}, "claims": {}, "metrics": {},
