@@ -82,7 +82,7 @@ def _provenance(results: Path, grid: str) -> dict[str, Any]:
     for entry in store.read_index(results, grid):
         meta_path = gdir / entry["key"] / "meta.json"
         if meta_path.exists():
-            metas[entry["key"]] = json.loads(meta_path.read_text())
+            metas[entry["key"]] = store._read_json(meta_path)  # corrupt: one line, no traceback
     any_meta = next(iter(metas.values()), {})
     return {"grid_file": (gdir / "grid.toml").read_text() if (gdir / "grid.toml").exists()
             else "(missing)",
@@ -93,10 +93,41 @@ def _provenance(results: Path, grid: str) -> dict[str, Any]:
 
 
 def build(results: Path, paper: str, out: Path) -> dict[str, Any]:
-    """Write ``out/report.html``, ``out/report.md`` and the PNGs; returns what was written."""
+    """Write ``out/report.html``, ``out/report.md`` and the PNGs; returns what was written.
+
+    All or nothing: the report is built in a temporary folder beside ``out`` and its files are
+    then renamed into ``out``, the PNGs first and ``report.html`` last, so a failure part-way
+    (a claim that raises, a full disk) leaves ``out`` as it was, never PNGs without the page."""
+    import shutil
+    import tempfile
+    results, final = Path(results), Path(out)
+    try:
+        final.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=atomic.TMP_SUFFIX,
+                                    dir=final.parent))
+    except OSError as err:
+        raise atomic.storage_error(err, final) or err from None
+    try:
+        res = _build(results, paper, tmp)
+        final.mkdir(parents=True, exist_ok=True)
+        names = sorted(p.name for p in tmp.iterdir())
+        last = ("report.md", "claims.json", "report.html")
+        for name in [n for n in names if n not in last] + [n for n in last if n in names]:
+            (tmp / name).replace(final / name)
+    except Exception as err:
+        failure = atomic.storage_error(err, final)
+        if failure is not None:
+            raise failure from None
+        raise
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    res["out"] = final
+    return res
+
+
+def _build(results: Path, paper: str, out: Path) -> dict[str, Any]:
     from reports import navigation
     start = time.perf_counter()
-    results, out = Path(results), Path(out)
     claims_file = claims.load_claims(paper)
     grid = claims_file.grid
     cells = claims.cells_for(claims_file, results)
