@@ -61,7 +61,18 @@ def blueprint_file(rrd: Path, experiment: int) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     out = folder / f"{app}-exp-{experiment:06d}.rbl"
     info_file = rrd.parent.parent / "trajectory_info.json"
-    info = json.loads(info_file.read_text()) if info_file.is_file() else {}
+    info: dict = {}
+    if info_file.is_file():
+        try:
+            info = json.loads(info_file.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, ValueError) as err:
+            raise ResultsError(f"results file {info_file} is corrupt ({type(err).__name__})",
+                               "rerun `rewardlab run` on its grid (with the same --out): it "
+                               "rewrites it from the stored data") from None
+        if not isinstance(info, dict):
+            raise ResultsError(f"results file {info_file} is corrupt (not a JSON object)",
+                               "rerun `rewardlab run` on its grid (with the same --out): it "
+                               "rewrites it from the stored data")
     scene = nav.scene(info, record)
     rerun_log.blueprint(app, list(range(first, last + 1)), experiment, scene).save(app, out)
     return out
