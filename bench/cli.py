@@ -6,13 +6,34 @@ Bad input prints one line on stderr naming the problem and the fix, exits 2, wri
 from __future__ import annotations
 
 import argparse
+import errno
 import os
+import signal
 import sys
 from pathlib import Path
 
 from bench.errors import RewardlabError
 
 EXIT_BAD_INPUT = 2
+EXIT_INTERRUPTED = 130   # 128 + SIGINT
+EXIT_TERMINATED = 143    # 128 + SIGTERM
+EXIT_BROKEN_PIPE = 141   # 128 + SIGPIPE: what `seq 9999 | head -1` gives seq
+DEBUG_ENV = "REWARDLAB_DEBUG"   # set: show the traceback of a storage error too
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised where the main thread is, so that every ``finally`` runs: workers and
+    writer processes are stopped, temporary files removed, the lock released."""
+
+
+def _nonnegative_seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a number of seconds") from None
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, got {text}")
+    return value
 
 
 class _Parser(argparse.ArgumentParser):
@@ -56,6 +77,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="local worker processes (default) or a Dask cluster")
     r.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                    help="with --executor dask: an existing scheduler (default: a LocalCluster)")
+    r.add_argument("--wait", type=_nonnegative_seconds, default=0.0, metavar="SECONDS",
+                   help="if another rewardlab process writes this grid's results folder, wait "
+                        "up to SECONDS for it (default: 0, exit 2 at once)")
+    r.add_argument("--memory-limit", default=None, metavar="SIZE",
+                   help="refuse jobs estimated to need more memory, e.g. 8GiB (default: "
+                        "$REWARDLAB_MEMORY_LIMIT, else 80%% of the RAM)")
 
     sub.add_parser("list", help="the plugins, by kind, with their config fields and defaults")
 
@@ -94,6 +121,9 @@ def build_parser() -> argparse.ArgumentParser:
     n.add_argument("--progress", choices=("auto", "bar", "lines", "none"), default="auto")
     n.add_argument("--log", choices=("all", "final", "none"), default="final",
                    help="viewer logs of the runs (default: final trial and learning curves)")
+    n.add_argument("--wait", type=_nonnegative_seconds, default=0.0, metavar="SECONDS",
+                   help="if another nightly uses this folder, wait up to SECONDS for it "
+                        "(default: 0, exit 2 at once)")
     return p
 
 
@@ -109,7 +139,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise RewardlabError("--scheduler needs --executor dask", "add --executor dask")
     summary = run_grid(grid, Path(args.out), workers=args.workers, force=args.force,
                        progress=args.progress, log=args.log, rerun=not args.no_rerun,
-                       mcap=not args.no_mcap, executor=args.executor, scheduler=args.scheduler)
+                       mcap=not args.no_mcap, executor=args.executor, scheduler=args.scheduler,
+                       wait=args.wait, memory_limit=args.memory_limit)
     n_new = sum(len(v) for v in summary.computed.values())
     n_old = sum(summary.skipped.values())
     if n_new == 0 and not summary.failed:
@@ -118,13 +149,26 @@ def cmd_run(args: argparse.Namespace) -> int:
     else:
         print(f"{grid.name}: computed {n_new} experiments, reused {n_old}, "
               f"in {summary.wall:.1f} s -> {Path(args.out) / grid.name}")
+    if summary.retried:
+        print(f"  {summary.retried} job(s) run again after their worker process died")
     for cell in summary.cells:
         errs = summary.errors.get(cell.key)
+        log_errs = summary.log_errors.get(cell.key)
         state = f"FAILED ({len(errs)} job(s), see errors.json)" if errs else "ok"
+        if log_errs:
+            state += f" ({len(log_errs)} log file(s) not written, see errors.json)"
+        fixed = summary.repaired.get(cell.key)
+        if fixed:
+            state += f" (rewrote {', '.join(fixed)})"
         print(f"  {cell.key}  {cell.label}: {state}")
     if summary.failed:
         print(f"rewardlab: {sum(len(v) for v in summary.errors.values())} job(s) failed; "
               f"their error records are in the cells' errors.json", file=sys.stderr)
+        return 1
+    if summary.log_errors:
+        print(f"rewardlab: {sum(len(v) for v in summary.log_errors.values())} log file(s) "
+              f"could not be written (see the cells' errors.json); the results are complete, "
+              f"rerun to write them", file=sys.stderr)
         return 1
     return 0
 
@@ -132,23 +176,48 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_list(args: argparse.Namespace) -> int:
     from bench import registry
     from bench.config import describe_fields
+    from bench.errors import PluginError
+    broken: list[str] = []
     for kind in registry.KINDS:
         names = registry.available(kind)
         print(f"{kind}s:")
         if not names:
             print("  (none registered: is the project installed? pip install -e .)")
         for name in names:
-            klass = registry.load(kind, name)
+            try:  # one broken plugin must not hide the others
+                klass = registry.load(kind, name)
+                fields = describe_fields(klass.Config)
+            except PluginError as err:
+                print(f"  {name} ({registry.target(kind, name)}): BROKEN: {err.problem}")
+                broken.append(f"{kind} '{name}'")
+                continue
+            except Exception as err:  # noqa: BLE001 - e.g. a Config that is not a dataclass
+                print(f"  {name} ({registry.target(kind, name)}): BROKEN: "
+                      f"{type(err).__name__}: {err}")
+                broken.append(f"{kind} '{name}'")
+                continue
             print(f"  {name} (v{klass.VERSION}, {registry.target(kind, name)})")
-            for field, tname, default in describe_fields(klass.Config):
+            for field, tname, default in fields:
                 print(f"      {field}: {tname} = {default!r}")
+    if broken:
+        sys.stdout.flush()
+        raise RewardlabError(f"{len(broken)} installed plugin(s) failed to load: "
+                             f"{', '.join(broken)} (marked BROKEN above)",
+                             "fix or reinstall the package that provides them")
     return 0
 
 
 def cmd_show(args: argparse.Namespace) -> int:
+    from bench import validate
+    from bench.executor import plan
     from bench.grid import resolve_all
     grid = _load_grid(args)
     cells = resolve_all(grid)
+    # what run refuses at plan time, show refuses too (one job per cell: the smallest plan)
+    probes = validate.check_plugins(cells)
+    validate.check_memory(cells, probes, plan({i: list(range(grid.experiments))
+                                               for i in range(len(cells))}, 1), 1,
+                          validate.memory_limit())
     print(f"grid {grid.name}: {len(cells)} cells x {grid.experiments} experiments x "
           f"{grid.trials} trials x {grid.steps} steps (base seed {grid.base_seed})")
     for cell in cells:
@@ -220,7 +289,7 @@ def cmd_nightly(args: argparse.Namespace) -> int:
                                  "write YYYY-MM-DD") from None
     s = nightly(args.grids, Path(args.out), force=args.force, date=args.date,
                 workers=args.workers, progress=args.progress, claims_files=overrides,
-                log=args.log)
+                log=args.log, wait=args.wait)
     computed = sum(n for g in s["grids"].values() for n in g["computed"].values())
     print(f"nightly {s['date']}: {len(s['grids'])} grid(s), {computed} experiments computed; "
           f"previous night: {s['previous'] or 'none'}")
@@ -242,19 +311,81 @@ COMMANDS = {"run": cmd_run, "list": cmd_list, "show": cmd_show, "claims": cmd_cl
             "report": cmd_report, "nightly": cmd_nightly, "view": cmd_view}
 
 
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def _os_error(err: OSError) -> str:
+    """An OSError that escaped the commands (a folder that cannot be created, a file that
+    cannot be read) as one line naming the path and the fix."""
+    from bench.atomic import STORAGE_ERRNOS
+    where = err.filename or ""
+    what = err.strerror or str(err)
+    fix = STORAGE_ERRNOS.get(err.errno or -1, "check the path and its permissions")
+    name = errno.errorcode.get(err.errno or -1, "")
+    return _one_line(f"{where}: {what}{f' ({name})' if name else ''}; {fix}"
+                     if where else f"{what}; {fix}")
+
+
+def _stop_signals(signum: int, frame: object) -> None:
+    # First signal: stop everything through the normal unwinding (finally blocks stop the
+    # workers and writer processes). Later ones are ignored so that the unwinding itself is
+    # never interrupted half-way (which is where stray tracebacks came from).
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
+    if signum == signal.SIGTERM:
+        raise Terminated()
+    raise KeyboardInterrupt()
+
+
+def _install_signals() -> dict[int, object]:
+    import threading
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    saved = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        saved[sig] = signal.getsignal(sig)
+        if saved[sig] in (signal.SIG_IGN,):  # e.g. nohup, or a parent that ignores it
+            continue
+        signal.signal(sig, _stop_signals)
+    return saved
+
+
 def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("PYTHONHASHSEED", "0")
     parser = build_parser()
     args = parser.parse_args(argv)
+    saved = _install_signals()
     try:
-        return COMMANDS[args.command](args)
+        code = COMMANDS[args.command](args)
+        sys.stdout.flush()  # a closed pipe shows up here, inside the handlers below
+        return code
     except RewardlabError as err:
         print(f"rewardlab: error: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except BrokenPipeError:
+        # `rewardlab list | head -1`: the reader has what it wanted. Like any Unix tool
+        # stopped by SIGPIPE: no message, status 141; stdout goes to /dev/null so that the
+        # interpreter's final flush does not complain either.
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
+    except OSError as err:
+        if os.environ.get(DEBUG_ENV):
+            raise
+        print(f"rewardlab: error: {_os_error(err)}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("rewardlab: interrupted; complete seeds are stored, rerun to resume",
               file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
+    except Terminated:
+        print("rewardlab: terminated (SIGTERM); complete seeds are stored, rerun to resume",
+              file=sys.stderr)
+        return EXIT_TERMINATED
+    finally:
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
 
 
 if __name__ == "__main__":
