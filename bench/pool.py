@@ -234,8 +234,9 @@ class Pool:
                 for w in dead:
                     index, rolled = w.index, w.progress
                     w.index = None
-                    reason = describe_exit(w.process.exitcode if not w.process.is_alive()
-                                           else None)
+                    # its pipe may close a moment before the process is reaped
+                    w.process.join(timeout=SHUTDOWN_GRACE_S)
+                    reason = describe_exit(w.process.exitcode)
                     self._discard(w)
                     if index is None:
                         continue  # died between jobs: nothing lost
