@@ -1,0 +1,69 @@
+"""Deliberately broken plugins for the fault-injection tests, registered through a throw-away
+distribution (``faultplugins-0.dist-info`` in a temporary folder on ``PYTHONPATH``, see
+``conftest.py``), so that only the subprocesses of these tests see them.
+
+Each is an ordinary plugin (the arm's quadratic reward, the fixed feedback) with one fault."""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import time
+from pathlib import Path
+
+from learners.fixed import FixedFeedback
+from rewards.arm import Quadratic
+
+SLOW_ENV = "FAULTS_SLOW_S"         # seconds slept at the start of every trial
+MARK_ENV = "FAULTS_MARK_DIR"       # a file <pid> is created there when a trial starts
+
+
+class SegfaultReward(Quadratic):
+    """Crashes the interpreter (a real SIGSEGV: a read of address 0) on its first call."""
+
+    def __call__(self, x, u, x_next, events=None):
+        ctypes.string_at(0)
+        raise AssertionError("unreachable")
+
+
+class ExitReward(Quadratic):
+    """Ends its process at once, as a C extension calling exit() would (no exception)."""
+
+    def __call__(self, x, u, x_next, events=None):
+        os._exit(3)
+
+
+class RaisingInitLearner(FixedFeedback):
+    """Raises in ``__init__`` (a plugin bug only building it can find)."""
+
+    def __init__(self, *args, **kwargs):
+        raise RuntimeError("broken on purpose in __init__")
+
+
+class SlowFixed(FixedFeedback):
+    """The fixed feedback (the same numbers), slowed down, announcing each trial: lets a test
+    kill the worker in the middle of a job."""
+
+    def reset_trial(self, trial, explore):
+        mark = os.environ.get(MARK_ENV)
+        if mark:
+            Path(mark, str(os.getpid())).write_text(str(trial))
+        time.sleep(float(os.environ.get(SLOW_ENV, "0")))
+        return super().reset_trial(trial, explore)
+
+
+class HungryLearner(FixedFeedback):
+    """Says (through the optional ``memory_bytes``) that it needs a terabyte per experiment."""
+
+    def memory_bytes(self, batch):
+        return batch * 10**12
+
+
+ENTRY_POINTS = {
+    "rewardlab.rewards": {"segv_test": "faultplugins:SegfaultReward",
+                          "exit_test": "faultplugins:ExitReward"},
+    "rewardlab.learners": {"raise_init_test": "faultplugins:RaisingInitLearner",
+                           "slow_test": "faultplugins:SlowFixed",
+                           "hungry_test": "faultplugins:HungryLearner",
+                           "broken_import_test": "faultplugins_missing:Nothing"},
+}
