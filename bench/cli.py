@@ -215,9 +215,10 @@ def cmd_show(args: argparse.Namespace) -> int:
     cells = resolve_all(grid)
     # what run refuses at plan time, show refuses too (one job per cell: the smallest plan)
     probes = validate.check_plugins(cells)
+    limit = validate.memory_limit()
+    validate.check_memory_early(cells, probes, grid.experiments, limit)
     validate.check_memory(cells, probes, plan({i: list(range(grid.experiments))
-                                               for i in range(len(cells))}, 1), 1,
-                          validate.memory_limit())
+                                               for i in range(len(cells))}, 1), 1, limit)
     print(f"grid {grid.name}: {len(cells)} cells x {grid.experiments} experiments x "
           f"{grid.trials} trials x {grid.steps} steps (base seed {grid.base_seed})")
     for cell in cells:

@@ -29,7 +29,8 @@ def _require_distributed() -> Any:
     return distributed
 
 
-PROBE_TIMEOUT_S = 10.0
+# the bound of the scheduler probe (below); a real scheduler answers in milliseconds
+PROBE_TIMEOUT_S = float(os.environ.get("REWARDLAB_DASK_PROBE_S", "10"))
 
 
 def check_scheduler(address: str, timeout: float = PROBE_TIMEOUT_S) -> None:

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from bench import atomic, lock, logs, meta, repair, store, validate
+from bench import atomic, lock, logs, meta, validate
 from bench.errors import RewardlabError
 from bench.grid import Grid, ResolvedCell, resolve_all
 from bench.progress import Progress
@@ -175,6 +175,7 @@ def check_out(out: Path) -> None:
 def prepare(grid: Grid, out: Path, force: bool, cells: list[ResolvedCell] | None = None
             ) -> tuple[list[ResolvedCell], dict[int, list[int]], dict[str, int]]:
     """Resolve and check everything; raises before anything is written."""
+    from bench import store  # (pyarrow) imported where used: every pool worker imports this
     cells = resolve_all(grid) if cells is None else cells
     seeds = list(range(grid.experiments))
     missing: dict[int, list[int]] = {}
@@ -188,7 +189,7 @@ def prepare(grid: Grid, out: Path, force: bool, cells: list[ResolvedCell] | None
             done = store.completed_seeds(folder, check=True)
         if force:
             done = set()
-        missing[i] = [s for s in seeds if s not in done]
+        missing[i] = [s for s in seeds if s not in done] if done else list(seeds)
         skipped[cell.key] = len(seeds) - len(missing[i])
     return cells, missing, skipped
 
@@ -217,11 +218,13 @@ def run_grid(grid: Grid, out: Path, workers: int | None = None, force: bool = Fa
     limit = validate.memory_limit(memory_limit)
     cells = resolve_all(grid)
     probes = validate.check_plugins(cells)
+    validate.check_memory_early(cells, probes, grid.experiments, limit)
     cells, missing, skipped = prepare(grid, out, force, cells)
     validate.check_memory(cells, probes, plan(missing, workers), workers, limit)
     if not _needs_writing(grid, out, cells, missing, log_options):
         # complete and intact: write nothing (not even index.json), take no lock
         return RunSummary(grid=grid.name, out=out, cells=cells, skipped=skipped)
+    from bench import store
     gdir = store.grid_dir(out, grid.name)
     with lock.locked(gdir, wait=wait):
         # under the lock: seeds that another writer stored meanwhile are not computed again
@@ -233,6 +236,7 @@ def run_grid(grid: Grid, out: Path, workers: int | None = None, force: bool = Fa
 def _needs_writing(grid: Grid, out: Path, cells: list[ResolvedCell],
                    missing: dict[int, list[int]], log_options: logs.Options) -> bool:
     """Whether a run would change anything in the results folder (reads only)."""
+    from bench import repair, store
     if any(missing.values()):
         return True
     for path, text in store.index_files(out, grid.name, grid.source, cells).items():
@@ -255,6 +259,7 @@ def _needs_writing(grid: Grid, out: Path, cells: list[ResolvedCell],
 def _run_locked(grid: Grid, out: Path, cells: list[ResolvedCell], missing: dict[int, list[int]],
                 skipped: dict[str, int], workers: int, progress: str, log_options: logs.Options,
                 executor: str, scheduler: str | None) -> RunSummary:
+    from bench import repair, store
     summary = RunSummary(grid=grid.name, out=out, cells=cells, skipped=skipped)
     atomic.remove_stale(store.grid_dir(out, grid.name))
     provenance = meta.provenance()

@@ -23,8 +23,16 @@ def _group(kind: str) -> str:
     return KINDS[kind]
 
 
+_scanned: dict[str, dict[str, Any]] = {}
+
+
 def _entry_points(kind: str) -> dict[str, Any]:
-    return {ep.name: ep for ep in entry_points(group=_group(kind))}
+    # One scan of the installed distributions per kind and process (each costs tens of ms, and
+    # a run asks many times); what is installed does not change while a command runs.
+    group = _group(kind)
+    if group not in _scanned:
+        _scanned[group] = {ep.name: ep for ep in entry_points(group=group)}
+    return _scanned[group]
 
 
 def available(kind: str) -> list[str]:

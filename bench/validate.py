@@ -186,6 +186,26 @@ def learner_bytes(p: Probe, batch: int) -> int:
     return p.learner_bytes * batch
 
 
+# bench.executor.plan splits a cell's seeds into at most this many chunks; the early check
+# (before the seed lists are built, which alone takes minutes for 10**7 experiments) assumes
+# it, so that it refuses only what no plan could fit. If the planner may split finer, raise it.
+PLAN_MAX_CHUNKS = 8
+
+
+@dataclass(frozen=True)
+class _Batch:
+    cell: int
+    seeds: range
+
+
+def check_memory_early(cells: Sequence[Any], probes: Sequence[Probe], experiments: int,
+                       limit: tuple[int, str]) -> None:
+    """What :func:`check_memory` would refuse for any plan: a job of at least
+    ``experiments / PLAN_MAX_CHUNKS`` seeds, alone."""
+    batch = -(-experiments // PLAN_MAX_CHUNKS)
+    check_memory(cells, probes, [_Batch(i, range(batch)) for i in range(len(cells))], 1, limit)
+
+
 def check_memory(cells: Sequence[Any], probes: Sequence[Probe], jobs: Sequence[Any],
                  workers: int, limit: tuple[int, str]) -> None:
     """Refuse (exit 2) a plan whose jobs would not fit in ``limit`` (bytes, source)."""
@@ -194,25 +214,27 @@ def check_memory(cells: Sequence[Any], probes: Sequence[Probe], jobs: Sequence[A
     per_job = []
     for j in jobs:
         arrays = arrays_bytes(cells[j.cell], probes[j.cell], len(j.seeds))
-        per_job.append((2 * arrays + learner_bytes(probes[j.cell], len(j.seeds)), arrays, j))
+        learner = learner_bytes(probes[j.cell], len(j.seeds))
+        per_job.append((2 * arrays + learner, arrays, j, learner))
     per_job.sort(key=lambda t: t[0], reverse=True)
     at_once = per_job[:max(1, min(workers, len(per_job)))]
     # the parent holds one job's arrays twice while it receives them (bytes, then arrays),
     # and once more on the way to the Rerun writer process
-    parent = 3 * max(a for _, a, _ in per_job)
-    peak = sum(b for b, _, _ in at_once) + parent
+    parent = 3 * max(t[1] for t in per_job)
+    peak = sum(t[0] for t in at_once) + parent
     value, source = limit
     if peak <= value:
         return
-    big, _, job = per_job[0]
+    big, arrays, job, learner = per_job[0]
     cell = cells[job.cell]
     what = f"cell {cell.label}" if cell.axes else f"grid {cell.grid}"
     shape = (len(job.seeds), cell.trials, cell.steps + 1, probes[job.cell].n)
-    together = (f"; {len(at_once)} jobs at once and the parent about {fmt_bytes(peak)}"
+    together = (f"; {len(at_once)} job(s) at once and the parent about {fmt_bytes(peak)}"
                 if len(at_once) > 1 or peak > big else "")
     raise RewardlabError(
         f"{what}: a job of {len(job.seeds)} experiments x {cell.trials} trials x {cell.steps} "
-        f"steps needs about {fmt_bytes(big)} (states alone {shape}){together}, more than the "
-        f"memory limit {fmt_bytes(value)} ({source})",
+        f"steps needs about {fmt_bytes(big)} ({fmt_bytes(2 * arrays)} of trajectories, states "
+        f"{shape}; {fmt_bytes(learner)} of learner){together}, more than the memory limit "
+        f"{fmt_bytes(value)} ({source})",
         "use fewer experiments, trials or steps, or fewer --workers, or raise the limit "
         "(--memory-limit SIZE or REWARDLAB_MEMORY_LIMIT)")

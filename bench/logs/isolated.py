@@ -206,6 +206,15 @@ class RrdWriter:
         return int(found[-1]) if found else None
 
     def write(self, tmp: Path, traj: Any, ctx: Any) -> None:
+        try:
+            self._write(tmp, traj, ctx)
+        except LogWriteFailed:
+            raise  # the child was replaced already
+        except BaseException:
+            self._kill()  # interrupted (Ctrl-C, SIGTERM) in the middle of a file: stop it now
+            raise
+
+    def _write(self, tmp: Path, traj: Any, ctx: Any) -> None:
         self.start()
         assert self.conn is not None and self.proc is not None
         self._mark = _size(Path(self.stderr_path)) if self.stderr_path else 0

@@ -22,12 +22,14 @@ sys.path.insert(0, str(HERE))
 
 import faultplugins  # noqa: E402
 
-# The small grid most tests run: three cells, the arm, seconds of compute.
-FAULTS_GRID = """name = "faults"
+# The grid the tests run: the engel2014 layout (named so, for claims and report, which read the
+# grid of that name), tiny: 3 cells x 3 experiments, 26 trials x 30 steps (the least the
+# paper's metrics accept), a random learner: a second of compute, a few processes' start-up.
+GRID = """name = "{name}"
 seed = 7
-experiments = 2
-trials = 3
-steps = 20
+experiments = 3
+trials = 26
+steps = 30
 [plant]
 name = "arm"
 [learner]
@@ -38,27 +40,10 @@ name = "quadratic"
 reward.name = {rewards}
 """
 REWARDS = '["quadratic", "absolute", "sqrt"]'
-# Named engel2014, so that claims and report read it (their grid); 26 trials x 30 steps is the
-# least those metrics accept.
-ENGEL_GRID = """name = "engel2014"
-seed = 7
-experiments = 3
-trials = 26
-steps = 30
-[plant]
-name = "arm"
-[learner]
-name = "random"
-[reward]
-name = "quadratic"
-[grid]
-reward.name = ["quadratic", "absolute", "sqrt"]
-"""
 
 
-def grid_text(learner: str = "fixed", rewards: str = REWARDS, name: str = "faults") -> str:
-    return FAULTS_GRID.format(learner=learner, rewards=rewards).replace(
-        'name = "faults"', f'name = "{name}"', 1)
+def grid_text(learner: str = "random", rewards: str = REWARDS, name: str = "engel2014") -> str:
+    return GRID.format(learner=learner, rewards=rewards, name=name)
 
 
 @pytest.fixture(scope="session")
@@ -114,27 +99,17 @@ def cli(fault_env) -> CLI:
 @pytest.fixture(scope="session")
 def grids(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("grids")
-    (d / "faults.toml").write_text(grid_text())
-    (d / "engel.toml").write_text(ENGEL_GRID)
+    (d / "engel.toml").write_text(grid_text())
     return d
 
 
 @pytest.fixture(scope="session")
 def reference(cli, grids, tmp_path_factory) -> Path:
-    """An undisturbed run of the faults grid (two workers, every log)."""
+    """An undisturbed run of the grid (two workers, every log)."""
     out = tmp_path_factory.mktemp("reference")
-    res = cli("run", grids / "faults.toml", "--out", out, "--workers", "2", "--progress", "none")
+    res = cli("run", grids / "engel.toml", "--out", out, "--workers", "2", "--progress", "none")
     assert res.returncode == 0, res.stderr
     assert res.stderr == "", res.stderr
-    return out
-
-
-@pytest.fixture(scope="session")
-def engel_reference(cli, grids, tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("engel-reference")
-    res = cli("run", grids / "engel.toml", "--out", out, "--workers", "2", "--progress", "none",
-              "--log", "none")
-    assert res.returncode == 0, res.stderr
     return out
 
 

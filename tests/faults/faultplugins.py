@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 from learners.fixed import FixedFeedback
+from learners.uniform import UniformRandom
 from rewards.arm import Quadratic
 
 SLOW_ENV = "FAULTS_SLOW_S"         # seconds slept at the start of every trial
@@ -40,9 +41,9 @@ class RaisingInitLearner(FixedFeedback):
         raise RuntimeError("broken on purpose in __init__")
 
 
-class SlowFixed(FixedFeedback):
-    """The fixed feedback (the same numbers), slowed down, announcing each trial: lets a test
-    kill the worker in the middle of a job."""
+class SlowRandom(UniformRandom):
+    """The uniform random learner (the same numbers), slowed down, announcing each trial: lets
+    a test kill the worker in the middle of a job."""
 
     def reset_trial(self, trial, explore):
         mark = os.environ.get(MARK_ENV)
@@ -63,7 +64,7 @@ ENTRY_POINTS = {
     "rewardlab.rewards": {"segv_test": "faultplugins:SegfaultReward",
                           "exit_test": "faultplugins:ExitReward"},
     "rewardlab.learners": {"raise_init_test": "faultplugins:RaisingInitLearner",
-                           "slow_test": "faultplugins:SlowFixed",
+                           "slow_test": "faultplugins:SlowRandom",
                            "hungry_test": "faultplugins:HungryLearner",
                            "broken_import_test": "faultplugins_missing:Nothing"},
 }

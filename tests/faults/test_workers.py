@@ -19,7 +19,8 @@ from faults_helpers import (
     wait_gone,
 )
 
-SLOW = {"FAULTS_SLOW_S": "0.6"}
+FAST_SLOW = {"FAULTS_SLOW_S": "0.05"}   # 26 trials: about 1.3 s per job
+SLOW = {"FAULTS_SLOW_S": "0.3"}         # long enough to be killed in the middle
 
 
 def _errors(out, grid):
@@ -36,7 +37,7 @@ def test_killed_worker_is_retried_and_the_grid_completes(cli, tmp_path, referenc
     out, marks = tmp_path / "out", tmp_path / "marks"
     marks.mkdir()
     proc = cli.popen("run", grid, "--out", out, "--workers", "2", "--progress", "none",
-                     "--log", "none", env={**SLOW, "FAULTS_MARK_DIR": str(marks)})
+                     "--log", "none", env={**FAST_SLOW, "FAULTS_MARK_DIR": str(marks)})
     try:
         wait_for(lambda: any(marks.iterdir()), 90, proc, "a worker starting a trial")
         victim = int(next(marks.iterdir()).name)
@@ -53,7 +54,7 @@ def test_killed_worker_is_retried_and_the_grid_completes(cli, tmp_path, referenc
     assert len(warnings) == 1 and "was killed by SIGKILL" in warnings[0], stderr
     assert "attempt 2 of 3" in warnings[0]
     # the numbers of the slowed fixed feedback are the fixed feedback's: compare by cell
-    assert parquet_by_label(out, "slow") == parquet_by_label(reference, "faults")
+    assert parquet_by_label(out, "slow") == parquet_by_label(reference, "engel2014")
     assert_complete(out)
 
 
@@ -77,30 +78,30 @@ def test_a_crashing_plugin_costs_only_its_cell(cli, tmp_path, reference, workers
     errors = _errors(out, "crash")
     assert list(errors) == [bad]
     (record,) = errors[bad]
-    assert record["seeds"] == [0, 1] and why in record["error"]
+    assert record["seeds"] == [0, 1, 2] and why in record["error"]
     lines = [line for line in res.stderr.splitlines() if line.strip()]
     assert sum("running that job again on a fresh worker" in line for line in lines) == 2
     assert lines[-1].startswith("rewardlab: 1 job(s) failed")
-    ok = {k: v for k, v in parquet_by_label(reference, "faults").items() if k[0] == "quadratic"}
+    ok = {k: v for k, v in parquet_by_label(reference, "engel2014").items() if k[0] == "quadratic"}
     assert parquet_by_label(out, "crash") == ok
     assert_complete(out)
 
 
 @pytest.mark.parametrize(("sig", "code", "line"), [
     (signal.SIGTERM, 143, "rewardlab: terminated (SIGTERM); complete seeds are stored"),
-    (signal.SIGINT, 130, "rewardlab: interrupted; complete seeds are stored"),
     (signal.SIGKILL, -9, None),
 ])
 def test_workers_die_with_the_parent(cli, tmp_path, sig, code, line):
-    """SIGTERM / Ctrl-C (SIGINT to the whole process group, as a terminal sends it) / SIGKILL
-    of the parent while workers compute: no worker outlives it; the first two end with one
-    line and no traceback (also none from Rerun's __del__ in a writer process)."""
+    """SIGTERM or SIGKILL of the parent while workers compute: no worker outlives it (SIGKILL:
+    the kernel kills them, PR_SET_PDEATHSIG); SIGTERM ends with one line, no traceback.
+    (Ctrl-C: test_interrupt_while_a_recording_is_written.)"""
     grid = tmp_path / "slow.toml"
     grid.write_text(grid_text(learner="slow_test", name="slow"))
     out, marks = tmp_path / "out", tmp_path / "marks"
     marks.mkdir()
     proc = cli.popen("run", grid, "--out", out, "--workers", "2", "--progress", "none",
-                     env={**SLOW, "FAULTS_MARK_DIR": str(marks)}, start_new_session=True)
+                     "--log", "none", env={**SLOW, "FAULTS_MARK_DIR": str(marks)},
+                     start_new_session=True)
     try:
         wait_for(lambda: len(list(marks.iterdir())) >= 2, 90, proc, "two workers computing")
         kids = children(proc.pid)
@@ -121,17 +122,20 @@ def test_workers_die_with_the_parent(cli, tmp_path, sig, code, line):
     assert_complete(out, leftovers=sig == signal.SIGKILL)
 
 
-def test_interrupt_while_a_recording_is_written(cli, tmp_path):
-    """Ctrl-C while the Rerun writer is in the middle of a file: one line, no traceback (no
-    Rerun __del__ noise), no recording under its final name half-written, the writer process
-    gone; the next run completes every log."""
+def test_interrupt_while_a_recording_is_written(cli, grids, reference, tmp_path):
+    """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) while the Rerun
+    writer is in the middle of a file: one line, no traceback (no Rerun __del__ noise), no
+    recording under its final name half-written, the writer and the workers gone; the next
+    run completes every log, equal to an undisturbed run."""
     marker, out = tmp_path / "paused", tmp_path / "out"
-    proc = cli.popen("run", "smoke", "--out", out, "--workers", "1", "--experiments", "2",
-                     "--trials", "2", "--steps", "10", "--progress", "none",
-                     env={"REWARDLAB_TEST_PAUSE_LOG": f"rrd:{marker}"}, start_new_session=True)
+    args = ("run", grids / "engel.toml", "--out", out, "--workers", "1", "--progress", "none")
+    proc = cli.popen(*args, env={"REWARDLAB_TEST_PAUSE_LOG": f"rrd:{marker}"},
+                     start_new_session=True)
     try:
         wait_for(marker.exists, 90, proc, "the Rerun writer pausing in a file")
         writer = int(marker.read_text())
+        kids = children(proc.pid)
+        assert writer in kids and len(kids) >= 2  # the writer and a worker at least
         os.killpg(proc.pid, signal.SIGINT)
         _, stderr = proc.communicate(timeout=60)
     finally:
@@ -139,11 +143,10 @@ def test_interrupt_while_a_recording_is_written(cli, tmp_path):
     assert proc.returncode == 130
     assert stderr.strip().splitlines() == [
         "rewardlab: interrupted; complete seeds are stored, rerun to resume"], stderr
-    assert wait_gone([writer], 15) == []
+    assert wait_gone(kids, 15) == [], "a child outlived its parent"
     assert not list(out.rglob("*.tmp")), "the interrupted write left its temporary file"
     assert_complete(out)
-    res = cli("run", "smoke", "--out", out, "--workers", "1", "--experiments", "2", "--trials",
-              "2", "--steps", "10", "--progress", "none")
+    res = cli(*args)
     assert res.returncode == 0 and res.stderr == "", res.stderr
-    assert len(data_files(out)) == 6 * (2 * 2 + 1)  # per cell: 2 seeds x 2 Parquet, 1 MCAP
-    assert assert_complete(out) == 6 * (2 * 2 + 2)
+    assert data_files(out) == data_files(reference)
+    assert assert_complete(out) == assert_complete(reference)

@@ -191,3 +191,50 @@ def test_corrupt_results_file_exits_2_and_changes_nothing(tmp_path):
     cell_json.write_text("{not json")
     res = rewardlab("run", "smoke", "--out", str(out), "--experiments", "2")
     assert res.returncode == 2 and "cell.json is corrupt" in res.stderr
+
+
+# ---------------------------------------------------------------- fault tolerance (tests/faults
+# has the process-level cases: killed workers, full disks, concurrent runs)
+
+def test_second_writer_of_a_grid_folder_exits_2_naming_the_holder(tmp_path, capsys):
+    from bench import lock
+    out = tmp_path / "out"
+    with lock.locked(out / "smoke", command="the holder"):
+        code = main(["run", "smoke", "--out", str(out), "--experiments", "1", "--trials", "1",
+                     "--steps", "5", "--progress", "none"])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert f"is in use by PID {os.getpid()} ('the holder'" in err and "--wait" in err
+    assert not (out / "smoke" / "index.json").exists()
+    assert list((out / "smoke").iterdir()) == []  # the holder's lock file went with it
+
+
+def test_complete_grid_takes_no_lock_and_rewrites_nothing(smoke_run, monkeypatch):
+    out, _ = smoke_run
+    from bench import lock
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("a complete grid must not need the lock")
+    monkeypatch.setattr(lock, "locked", forbidden)
+    before = snapshot(out)
+    assert main(["run", "smoke", "--out", str(out), "--progress", "none"]) == 0
+    assert snapshot(out) == before
+
+
+def test_out_naming_a_file_and_bad_wait_are_one_line(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("x")
+    assert main(["run", "smoke", "--out", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert "is a file, not a folder" in err and len(err.strip().splitlines()) == 1
+    res = rewardlab("run", "smoke", "--wait", "-1")
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_conflicting_axes_are_refused(tmp_path):
+    path = tmp_path / "g.toml"
+    path.write_text(GOOD + '[grid]\nlearner.gain = [[1.0, 0.1], [2.0, 0.1]]\n'
+                           'variant = [{}, { "learner.gain" = [3.0, 0.1] }]\n')
+    res = rewardlab("show", str(path))
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
+    assert "both set learner.gain" in res.stderr

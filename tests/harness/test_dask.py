@@ -60,3 +60,26 @@ def test_missing_scheduler_is_a_clear_error(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and "cannot reach the Dask scheduler" in err
     assert not (tmp_path / "x").exists()
+
+
+def test_a_server_that_is_not_a_scheduler_is_refused_quickly():
+    """An HTTP server accepts the TCP connection but never answers Dask's handshake: the probe
+    gives up after its bound (distributed.Client would wait forever)."""
+    import http.server
+    import time
+
+    from bench.dask_executor import check_scheduler
+    from bench.errors import RewardlabError
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0),
+                                             http.server.SimpleHTTPRequestHandler)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        start = time.monotonic()
+        with pytest.raises(RewardlabError, match="did not answer Dask's handshake within 1 s"):
+            check_scheduler(f"tcp://127.0.0.1:{server.server_address[1]}", timeout=1.0)
+        assert time.monotonic() - start < 10
+    finally:
+        server.shutdown()
+        server.server_close()
+    with pytest.raises(RewardlabError, match="invalid port"):
+        check_scheduler("tcp://127.0.0.1:99999")
