@@ -100,7 +100,9 @@ def test_read_only_incomplete_folder_is_one_line(cli, grids, tmp_path):
     src.mkdir()
     with read_only(src, tmp_path / "ro") as ro:
         res = cli("run", grids / "engel.toml", "--out", ro, *RUN)
-        one_line_error(res, "not writable", "Read-only file system")
+        line = one_line_error(res, "is not writable")
+        # a read-only mount (as root) or a folder without write permission (otherwise)
+        assert "(Read-only file system)" in line or "(Permission denied)" in line
     assert list(src.iterdir()) == []
 
 
