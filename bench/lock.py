@@ -102,7 +102,7 @@ def locked(folder: Path, wait: float = 0.0, what: str = "results folder",
         except BlockingIOError:
             os.close(fd)
             if time.monotonic() >= deadline:
-                hint = (f"wait for it to finish (or rerun with --wait SECONDS)" if wait <= 0
+                hint = ("wait for it to finish (or rerun with --wait SECONDS)" if wait <= 0
                         else f"still busy after waiting {wait:g} s; try again later")
                 raise LockBusy(_describe(folder, what), hint) from None
             if not said:

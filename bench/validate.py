@@ -229,8 +229,8 @@ def check_memory(cells: Sequence[Any], probes: Sequence[Probe], jobs: Sequence[A
     cell = cells[job.cell]
     what = f"cell {cell.label}" if cell.axes else f"grid {cell.grid}"
     shape = (len(job.seeds), cell.trials, cell.steps + 1, probes[job.cell].n)
-    together = (f"; {len(at_once)} job(s) at once and the parent about {fmt_bytes(peak)}"
-                if len(at_once) > 1 or peak > big else "")
+    together = (f"; at the peak ({len(at_once)} job(s) at once, and the copies the parent "
+                f"receives) about {fmt_bytes(peak)}" if len(at_once) > 1 or peak > big else "")
     raise RewardlabError(
         f"{what}: a job of {len(job.seeds)} experiments x {cell.trials} trials x {cell.steps} "
         f"steps needs about {fmt_bytes(big)} ({fmt_bytes(2 * arrays)} of trajectories, states "

@@ -10,7 +10,7 @@ import sys
 from types import SimpleNamespace
 
 from conftest import ROOT, grid_text
-from faults_helpers import assert_complete, data_files, no_traceback, one_line_error, wait_for
+from faults_helpers import assert_complete, data_files, no_traceback, one_line_error
 
 RUN = ("--workers", "1", "--progress", "none")
 HOLD = """import sys, time
