@@ -23,8 +23,16 @@ def _group(kind: str) -> str:
     return KINDS[kind]
 
 
+_scanned: dict[str, dict[str, Any]] = {}
+
+
 def _entry_points(kind: str) -> dict[str, Any]:
-    return {ep.name: ep for ep in entry_points(group=_group(kind))}
+    # One scan of the installed distributions per kind and process (each costs tens of ms, and
+    # a run asks many times); what is installed does not change while a command runs.
+    group = _group(kind)
+    if group not in _scanned:
+        _scanned[group] = {ep.name: ep for ep in entry_points(group=group)}
+    return _scanned[group]
 
 
 def available(kind: str) -> list[str]:
@@ -57,6 +65,33 @@ def load(kind: str, name: str) -> Any:
                               f"give the plugin class a {attr}")
     _cache[key] = obj
     return obj
+
+
+def in_process() -> dict[tuple[str, str], Any]:
+    """Plugins known to this process that are not entry points (registered by a test or a
+    notebook straight into the cache), which a worker process must be told about; only those
+    that can be pickled by reference (module-level classes)."""
+    import pickle
+    out = {}
+    for (kind, name), klass in list(_cache.items()):
+        try:
+            eps = _entry_points(kind)
+        except PluginError:
+            continue
+        if name in eps and eps[name].value == f"{klass.__module__}:{klass.__qualname__}":
+            continue
+        try:
+            pickle.dumps(klass)
+        except Exception:  # noqa: BLE001 - a local class: the worker reports it as unknown
+            continue
+        out[(kind, name)] = klass
+    return out
+
+
+def install(plugins: dict[tuple[str, str], Any]) -> None:
+    """Make ``plugins`` (from :func:`in_process` of the parent) known in this process."""
+    for key, klass in plugins.items():
+        _cache.setdefault(key, klass)
 
 
 def target(kind: str, name: str) -> str:

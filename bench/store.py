@@ -69,12 +69,19 @@ def cell_record(cell: ResolvedCell) -> dict[str, Any]:
             "axes": {k: v for k, v in cell.axes}, "document": cell.document}
 
 
+# files that `run` rewrites from the data when they are missing or corrupt (bench.repair)
+DERIVED = ("trajectory_info.json", "meta.json", "index.json")
+
+
 def _read_json(path: Path) -> Any:
     try:
         return json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise ResultsError(f"results file {path} is corrupt ({type(err).__name__})",
-                           "delete it, or rerun with --force") from None
+        state = "missing" if isinstance(err, FileNotFoundError) else \
+            f"corrupt ({type(err).__name__})"
+        fix = ("rerun `rewardlab run` on its grid (with the same --out): it rewrites it from the "
+               "stored data" if path.name in DERIVED else "delete it, or rerun with --force")
+        raise ResultsError(f"results file {path} is {state}", fix) from None
 
 
 def prepare_cell(out: Path, cell: ResolvedCell) -> Path:
@@ -317,13 +324,12 @@ def write_errors(folder: Path, errors: list[dict[str, Any]]) -> None:
         path.unlink(missing_ok=True)
 
 
-def write_index(out: Path, grid_name: str, grid_source: str,
-                cells: Iterable[ResolvedCell]) -> None:
-    """The grid-level index: the cells of the grid as last run, with their axis values, so one
-    call loads a grid, and the cells of the last run under each base seed (``runs``), so the
-    results of a second base seed (``rewardlab run GRID --seed N``) stay findable. Cell folders
-    of earlier versions of the grid stay (a cache) unindexed. Files whose content would not
-    change are not rewritten."""
+def index_files(out: Path, grid_name: str, grid_source: str,
+                cells: Iterable[ResolvedCell]) -> dict[Path, str]:
+    """The grid-level files (path -> text) that :func:`write_index` writes: ``index.json`` with
+    the cells of the last run and, under ``runs``, the cells of the last run under each base
+    seed (so the results of a second base seed, ``rewardlab run GRID --seed N``, stay
+    findable), and ``grid.toml``."""
     gdir = grid_dir(out, grid_name)
     cells = list(cells)
     entries = [{"key": c.key, "label": c.label, "axes": {k: v for k, v in c.axes},
@@ -335,24 +341,23 @@ def write_index(out: Path, grid_name: str, grid_source: str,
         try:
             old = json.loads(path.read_text(encoding="utf-8"))
             runs = dict(old.get("runs", {})) if isinstance(old, dict) else {}
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError):
             runs = {}  # a corrupt index is rebuilt from this run
     seed = cells[0].base_seed if cells else None
     if seed is not None:
         runs[str(seed)] = entries
     text = json.dumps({"grid": grid_name, "base_seed": seed, "cells": entries,
                        "runs": dict(sorted(runs.items()))}, indent=2) + "\n"
-    _write_if_changed(path, text)
-    _write_if_changed(gdir / "grid.toml", grid_source)
+    return {path: text, gdir / "grid.toml": grid_source}
 
 
-def _write_if_changed(path: Path, text: str) -> None:
-    try:
-        if path.read_text(encoding="utf-8") == text:
-            return
-    except (OSError, UnicodeDecodeError):
-        pass
-    atomic.write_text(path, text)
+def write_index(out: Path, grid_name: str, grid_source: str,
+                cells: Iterable[ResolvedCell]) -> None:
+    """The grid-level index (:func:`index_files`). Cell folders of earlier versions of the grid
+    stay (a cache) unindexed. A file that already holds what would be written is left alone
+    (a complete results folder stays untouched, and may be read-only)."""
+    for path, text in index_files(out, grid_name, grid_source, cells).items():
+        atomic.write_text_if_changed(path, text)
 
 
 # ---------------------------------------------------------------- reading
