@@ -1,0 +1,377 @@
+"""Gymnasium environments of rewardlab's plants and rewards: one per plant x reward.
+
+::
+
+    import gymnasium, bench.gymenv                      # the import registers the ids below
+    env = gymnasium.make("rewardlab/Arm-quadratic-v0")  # or, without the import:
+    env = gymnasium.make("bench.gymenv:rewardlab/Arm-quadratic-v0")
+    obs, info = env.reset(seed=7)                       # = experiment 7 of the engel2014 grid
+
+Ids (``rewardlab/<Plant>-<reward>-v0``): ``Arm-quadratic``, ``Arm-absolute``, ``Arm-sqrt`` (the
+``engel2014`` grid: Engel et al., 1-DOF arm, x_0 = [π, 0], 100 steps of 0.02 s) and
+``Unicycle-sparse``, ``Unicycle-shaped``, ``Unicycle-robotis`` (the ``shaping`` grid: the
+continuing TurtleBot3-like task, blocks of 1000 steps of 0.1 s). Registration: Gymnasium 1.x
+has no plugin entry points (they were removed in 1.0), so the ids exist once this module is
+imported, which the ``"bench.gymenv:<id>"`` form of ``make`` does by itself. The
+``gymnasium.envs`` entry point in ``pyproject.toml`` (:func:`register_envs`) is what the 0.26-0.29
+plugin loader read; it is kept for tools that still scan that group.
+
+What an environment is, following ``bench/runner.py`` (the only training loop) exactly:
+
+- the plant and the reward are built from a grid's cell (``grid``: a built-in name or a grid
+  file; ``reward``: the cell's ``reward.name``; ``plant_config`` / ``reward_config`` override
+  parameters), through the plugin registry, so they are the grid's plugins with the grid's
+  parameters;
+- ``reset(seed=s)`` is experiment ``s`` of that grid: the start state is
+  ``plant.initial_state`` on the generator ``bench.seeding.generator(base_seed, s,
+  Role.PLANT_INIT)`` and the plant's events (new goals) draw from ``Role.PLANT_EVENTS``,
+  ``base_seed`` being the grid's ``seed`` unless the ``base_seed`` kwarg says otherwise. A
+  ``reset()`` without a seed starts the *next trial* of the same experiment, as the runner's
+  next trial does: episodic grids draw the next start state from the same stream, continuing
+  grids (``continuing = true``, the navigation task) go on from the current state (a trial is
+  a block of steps; the plant is never reset). Before any seeded reset, experiment 0;
+- ``step(a)``: u = ``np.clip(a, low, high)`` (the plant's action bounds, in float64), then
+  ``plant.step_events`` (event plants) or ``plant.step``, the reward
+  ``ρ(x_k, u_k, x_{k+1}, events)`` and the observation ``plant.observe(x_{k+1})`` (the state
+  itself for plants without ``observe``), as the learner sees them in a grid;
+- episodes end by truncation only (``max_episode_steps`` = the grid's ``steps``, a trial; neither
+  task has a terminal state), so ``terminated`` is always False;
+- ``info``: ``state`` (the plant state x, also where the observation differs), after a step
+  also ``reward_components`` (the reward's additive parts: ``components``, or ``terms`` for
+  rewards that store none per step) and ``events`` (event plants);
+- spaces: ``Box`` (float64) from the plant's ``observation_spec`` (or ``state_spec``) and
+  ``action_spec`` bounds.
+
+So stepping the environment with the actions stored by a grid (Parquet ``action.*``) gives that
+grid's stored states bit for bit (``tests/gym``). :class:`RewardlabVectorEnv` (``make_vec(...,
+vectorization_mode="vector_entry_point")``) steps ``num_envs`` experiments (seed, seed + 1, ...)
+through the batched plant in one call per step, with next-step autoreset, and returns what
+``SyncVectorEnv`` of the single environments returns.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from bench import config as cfg
+from bench import registry
+from bench.errors import GridError
+from bench.seeding import Role, generator
+
+NAMESPACE = "rewardlab"
+ENVS: dict[str, tuple[str, str]] = {
+    "Arm-quadratic-v0": ("engel2014", "quadratic"),
+    "Arm-absolute-v0": ("engel2014", "absolute"),
+    "Arm-sqrt-v0": ("engel2014", "sqrt"),
+    "Unicycle-sparse-v0": ("shaping", "sparse"),
+    "Unicycle-shaped-v0": ("shaping", "shaped"),
+    "Unicycle-robotis-v0": ("shaping", "robotis"),
+}
+"""Environment name -> (grid, reward.name of its cell)."""
+
+
+@dataclass
+class Task:
+    """The plant, the reward and the schedule of one grid cell, built through the registry."""
+
+    plant: Any
+    reward: Any
+    base_seed: int
+    steps: int
+    continuing: bool
+    grid: str
+
+    @property
+    def observe(self) -> Any:
+        return getattr(self.plant, "observe", None)
+
+    @property
+    def observation_spec(self) -> Any:
+        return getattr(self.plant, "observation_spec", self.plant.state_spec)
+
+    @property
+    def event_names(self) -> tuple[str, ...]:
+        return tuple(getattr(self.plant, "event_names", ()))
+
+
+def build_task(grid: str = "engel2014", reward: str | None = None,
+               plant_config: dict[str, Any] | None = None,
+               reward_config: dict[str, Any] | None = None,
+               base_seed: int | None = None) -> Task:
+    """The plant and reward of the first cell of ``grid`` whose ``reward.name`` is ``reward``
+    (the first cell if None), with ``plant_config`` / ``reward_config`` applied on top."""
+    from bench.grid import Grid
+    g = Grid.load(grid)
+    cells = g.cells()
+    if reward is not None:
+        cells = [c for c in cells if c.sections["reward"]["name"] == reward]
+        if not cells:
+            names = sorted({c.sections["reward"]["name"] for c in g.cells()})
+            raise GridError(f"grid {g.name} has no cell with reward '{reward}'",
+                            f"use one of {', '.join(names)}")
+    sections = cells[0].sections
+    built = {}
+    for sec, extra in (("plant", plant_config), ("reward", reward_config)):
+        params = {**sections[sec], **(extra or {})}
+        name = params.pop("name")
+        klass = registry.load(sec, name)
+        built[sec] = (klass, cfg.build(klass.Config, params, f"{sec} {name}"))
+    plant = built["plant"][0](built["plant"][1])
+    reward_obj = built["reward"][0](built["reward"][1], plant.state_spec, plant.action_spec)
+    seed = g.base_seed if base_seed is None else int(base_seed)
+    if seed < 0:
+        raise GridError(f"base_seed must be a non-negative integer, got {seed}",
+                        "pass base_seed=0 or another whole number")
+    return Task(plant=plant, reward=reward_obj, base_seed=seed, steps=g.steps,
+                continuing=g.continuing, grid=g.name)
+
+
+def _box(spec: Any) -> spaces.Box:
+    return spaces.Box(low=spec.low_array, high=spec.high_array, dtype=np.float64)
+
+
+def _parts(task: Task, x: np.ndarray, u: np.ndarray, x_next: np.ndarray,
+           ev: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The reward's additive parts, each (B,): ``components``, or ``terms`` when a reward
+    stores none per step (the navigation rewards, see rewards/navigation.py)."""
+    parts = task.reward.components(x, u, x_next, ev)
+    if not parts and hasattr(task.reward, "terms"):
+        parts = task.reward.terms(x, u, x_next, ev)
+    return parts
+
+
+def _step(task: Task, x: np.ndarray, a: Any) -> tuple[np.ndarray, ...]:
+    """One batched step as bench/runner.py takes it: clip, plant, reward, observe."""
+    aspec = task.plant.action_spec
+    u = np.asarray(a, dtype=np.float64).reshape(x.shape[0], aspec.size)
+    u = np.clip(u, aspec.low_array, aspec.high_array)
+    if task.event_names:
+        x_next, ev = task.plant.step_events(x, u)
+    else:
+        x_next, ev = task.plant.step(x, u), {}
+    r = task.reward(x, u, x_next, ev)
+    parts = _parts(task, x, u, x_next, ev)
+    obs = task.observe(x_next) if task.observe else x_next.copy()
+    return x_next, obs, r, parts, ev
+
+
+class RewardlabEnv(gymnasium.Env):
+    """One experiment of a grid cell as a Gymnasium environment (see the module docstring)."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, grid: str = "engel2014", reward: str | None = None,
+                 plant_config: dict[str, Any] | None = None,
+                 reward_config: dict[str, Any] | None = None,
+                 base_seed: int | None = None, render_mode: str | None = None) -> None:
+        if render_mode is not None:
+            raise gymnasium.error.Error(f"render_mode {render_mode!r} is not supported: the "
+                                        "recordings of a grid (rerun, mcap) are the pictures")
+        self.task = build_task(grid, reward, plant_config, reward_config, base_seed)
+        self.observation_space = _box(self.task.observation_spec)
+        self.action_space = _box(self.task.plant.action_spec)
+        self.experiment: int | None = None
+        self._plant_rng: np.random.Generator | None = None
+        self._x: np.ndarray | None = None
+
+    @property
+    def state(self) -> np.ndarray:
+        """The plant state x (a copy), shape (n,)."""
+        if self._x is None:
+            raise gymnasium.error.ResetNeeded("call reset() first")
+        return self._x[0].copy()
+
+    def _start(self, experiment: int) -> None:
+        self.experiment = experiment
+        base = self.task.base_seed
+        self._plant_rng = generator(base, experiment, Role.PLANT_INIT)
+        if hasattr(self.task.plant, "bind_rngs"):
+            self.task.plant.bind_rngs([generator(base, experiment, Role.PLANT_EVENTS)])
+        self._x = None
+
+    def _observation(self, x: np.ndarray) -> np.ndarray:
+        return (self.task.observe(x) if self.task.observe else x)[0].copy()
+
+    def reset(self, *, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        if seed is not None:
+            if int(seed) < 0:
+                raise gymnasium.error.Error(f"seed must be >= 0 (an experiment), got {seed}")
+            self._start(int(seed))
+        elif self.experiment is None:
+            self._start(0)
+        if self._x is None or not self.task.continuing:
+            self._x = self.task.plant.initial_state([self._plant_rng])
+        return self._observation(self._x), {"state": self._x[0].copy()}
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if self._x is None:
+            raise gymnasium.error.ResetNeeded("call reset() before step()")
+        x_next, obs, r, parts, ev = _step(self.task, self._x, action)
+        self._x = x_next
+        info: dict[str, Any] = {"state": x_next[0].copy(),
+                                "reward_components": {k: float(v[0]) for k, v in parts.items()}}
+        if self.task.event_names:
+            info["events"] = {k: float(v[0]) for k, v in ev.items()}
+        return obs[0].copy(), float(r[0]), False, False, info
+
+
+def _masked(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    out = np.zeros_like(values)
+    out[mask] = values[mask]
+    return out
+
+
+class RewardlabVectorEnv(VectorEnv):
+    """``num_envs`` experiments of a grid cell stepped together through the batched plant.
+
+    Experiment of row i: ``seed + i`` after ``reset(seed=seed)`` (a list gives each row's), as
+    ``SyncVectorEnv`` seeds its environments. Next-step autoreset: the step after a truncation
+    starts the row's next trial (its action is ignored, reward 0), as ``SyncVectorEnv`` does.
+    Episodes are truncated after ``max_episode_steps`` (default: the grid's steps).
+    """
+
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int = 1, grid: str = "engel2014", reward: str | None = None,
+                 plant_config: dict[str, Any] | None = None,
+                 reward_config: dict[str, Any] | None = None, base_seed: int | None = None,
+                 max_episode_steps: int | None = None, render_mode: str | None = None) -> None:
+        if render_mode is not None:
+            raise gymnasium.error.Error(f"render_mode {render_mode!r} is not supported")
+        if num_envs < 1:
+            raise gymnasium.error.Error(f"num_envs must be >= 1, got {num_envs}")
+        self.task = build_task(grid, reward, plant_config, reward_config, base_seed)
+        self.num_envs = int(num_envs)
+        self.max_episode_steps = int(max_episode_steps or self.task.steps)
+        self.single_observation_space = _box(self.task.observation_spec)
+        self.single_action_space = _box(self.task.plant.action_spec)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.experiments: list[int] | None = None
+        self._plant_rngs: list[np.random.Generator] = []
+        self._event_rngs: list[np.random.Generator] = []
+        self._x: np.ndarray | None = None
+        self._t = np.zeros(self.num_envs, dtype=np.int64)
+        self._done = np.zeros(self.num_envs, dtype=bool)
+
+    def _start(self, experiments: Sequence[int]) -> None:
+        base = self.task.base_seed
+        self.experiments = [int(s) for s in experiments]
+        self._plant_rngs = [generator(base, s, Role.PLANT_INIT) for s in self.experiments]
+        self._event_rngs = [generator(base, s, Role.PLANT_EVENTS) for s in self.experiments]
+        if hasattr(self.task.plant, "bind_rngs"):
+            self.task.plant.bind_rngs(self._event_rngs)
+        self._x = None
+
+    def _initial(self, rows: np.ndarray) -> np.ndarray:
+        return self.task.plant.initial_state([self._plant_rngs[i] for i in rows])
+
+    def _observe(self, x: np.ndarray) -> np.ndarray:
+        return self.task.observe(x) if self.task.observe else x.copy()
+
+    def reset(self, *, seed: int | Sequence[int] | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed if isinstance(seed, (int, np.integer)) or seed is None
+                      else None)
+        if seed is not None:
+            seeds = ([int(seed) + i for i in range(self.num_envs)]
+                     if isinstance(seed, (int, np.integer)) else [int(s) for s in seed])
+            if len(seeds) != self.num_envs or min(seeds) < 0:
+                raise gymnasium.error.Error(f"give one non-negative seed per environment "
+                                            f"({self.num_envs}), got {seed}")
+            self._start(seeds)
+        elif self.experiments is None:
+            self._start(range(self.num_envs))
+        rows = np.arange(self.num_envs)
+        if self._x is None or not self.task.continuing:
+            self._x = self._initial(rows)
+        self._t[:] = 0
+        self._done[:] = False
+        ones = np.ones(self.num_envs, dtype=bool)
+        return self._observe(self._x), {"state": self._x.copy(), "_state": ones}
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                          dict[str, Any]]:
+        if self._x is None:
+            raise gymnasium.error.ResetNeeded("call reset() before step()")
+        x, N = self._x, self.num_envs
+        u = np.asarray(actions, dtype=np.float64).reshape(N, self.task.plant.action_spec.size)
+        reset = self._done.copy()
+        stepped = ~reset
+        rows = np.flatnonzero(stepped)
+        x_next = x.copy()
+        r = np.zeros(N)
+        parts: dict[str, np.ndarray] = {}
+        ev: dict[str, np.ndarray] = {}
+        if rows.size == N:
+            x_next, _, r, parts, ev = _step(self.task, x, u)
+        elif rows.size:
+            # A row being reset is not stepped (SyncVectorEnv only resets it), so it draws
+            # nothing from its event stream: step the other rows with their own generators.
+            bind = hasattr(self.task.plant, "bind_rngs")
+            if bind:
+                self.task.plant.bind_rngs([self._event_rngs[i] for i in rows])
+            try:
+                xs, _, rs, ps, es = _step(self.task, x[rows], u[rows])
+            finally:
+                if bind:
+                    self.task.plant.bind_rngs(self._event_rngs)
+            x_next[rows], r[rows] = xs, rs
+            parts = {k: _scatter(v, rows, N) for k, v in ps.items()}
+            ev = {k: _scatter(v, rows, N) for k, v in es.items()}
+        if reset.any():
+            back = np.flatnonzero(reset)
+            if not self.task.continuing:
+                x_next[back] = self._initial(back)
+        obs = self._observe(x_next)
+        self._x = x_next
+        self._t = np.where(reset, 0, self._t + 1)
+        truncated = stepped & (self._t >= self.max_episode_steps)
+        terminated = np.zeros(N, dtype=bool)
+        self._done = truncated.copy()
+        info: dict[str, Any] = {"state": x_next.copy(), "_state": np.ones(N, dtype=bool)}
+        if rows.size:
+            # SyncVectorEnv's layout: a reset row carries its reset info (the state only)
+            info["reward_components"] = {**{k: _masked(v, stepped) for k, v in parts.items()},
+                                         **{f"_{k}": stepped.copy() for k in parts}}
+            info["_reward_components"] = stepped.copy()
+            if self.task.event_names:
+                info["events"] = {**{k: _masked(v, stepped) for k, v in ev.items()},
+                                  **{f"_{k}": stepped.copy() for k in ev}}
+                info["_events"] = stepped.copy()
+        return obs, r, terminated, truncated, info
+
+
+def _scatter(values: np.ndarray, rows: np.ndarray, n: int) -> np.ndarray:
+    out = np.zeros(n, dtype=values.dtype)
+    out[rows] = values
+    return out
+
+
+def register_envs() -> None:
+    """Register every id of :data:`ENVS` in the ``rewardlab`` namespace (idempotent)."""
+    from bench.grid import Grid
+    steps = {}
+    for name, (grid, reward) in ENVS.items():
+        env_id = f"{NAMESPACE}/{name}"
+        if env_id in gymnasium.registry:
+            continue
+        if grid not in steps:
+            steps[grid] = Grid.load(grid).steps
+        gymnasium.register(id=env_id, entry_point="bench.gymenv:RewardlabEnv",
+                           vector_entry_point="bench.gymenv:RewardlabVectorEnv",
+                           max_episode_steps=steps[grid], kwargs={"grid": grid,
+                                                                  "reward": reward})
+
+
+register_envs()
