@@ -1,0 +1,121 @@
+"""The ``policy`` learner: an external policy ("module:callable") evaluated by a grid, through
+the CLI (run, claims, report), with its checks at config time and its batch-invariance rule."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bench import checks, store
+from bench.errors import ConfigError, ContractError
+from bench.executor import run_grid
+from bench.grid import Grid
+from learners.policy import Policy, PolicyConfig, arm_pd
+
+ROOT = Path(__file__).resolve().parents[2]
+HERE = Path(__file__).resolve().parent
+ENGEL = (ROOT / "bench" / "papers" / "engel2014" / "grid.toml").read_text()
+
+
+def cli(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(HERE)])}
+    return subprocess.run([sys.executable, "-m", "bench", *args], capture_output=True,
+                          text=True, env=env, cwd=cwd)
+
+
+def policy_grid(tmp: Path, policy: str, name: str = "engel2014-policy", extra: str = "",
+                experiments: int = 4, trials: int = 3) -> Path:
+    """The engel2014 grid with the policy learner (a paper-shaped grid of another name)."""
+    text = re.sub(r'name = "mlac".*', f'name = "policy"\npolicy = "{policy}"{extra}', ENGEL)
+    text = text.replace('name = "engel2014"', f'name = "{name}"')
+    text = text.replace("experiments = 50", f"experiments = {experiments}")
+    text = text.replace("trials = 200", f"trials = {trials}")
+    path = tmp / f"{name}.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("policy")
+    grid = policy_grid(tmp, "learners.policy:arm_pd")
+    res = cli("run", str(grid), "--out", str(tmp / "res"), "--workers", "2", "--progress",
+              "none", "--log", "final")
+    assert res.returncode == 0, res.stderr
+    return tmp / "res"
+
+
+def test_the_stored_actions_are_the_policys(results):
+    for entry in store.read_index(results, "engel2014-policy"):
+        traj = store.load_trajectories(results / "engel2014-policy" / entry["key"])
+        x = traj.states[:, :, :-1].reshape(-1, 2)
+        want = np.clip(arm_pd(x), -10.0, 10.0).reshape(traj.actions.shape)
+        assert np.array_equal(traj.actions, want)
+        # the hand-written PD law holds the arm at the target (steady-state error ~ 0)
+        assert np.abs(traj.states[:, -1, -25:, 0] - np.pi / 2).max() < 1e-6
+
+
+def test_an_sb3_style_predict_object_is_called_per_row(tmp_path):
+    import example_policies
+    example_policies.model.calls.clear()
+    grid = policy_grid(tmp_path, "example_policies:model", name="sb3", experiments=3,
+                       trials=1)
+    run_grid(Grid.load(grid), tmp_path / "res", workers=1, progress="none", log="none")
+    calls = example_policies.model.calls
+    assert len(calls) == 3 * 3 * 100  # 3 cells x 3 rows x 100 steps, one row at a time
+    assert set(calls) == {((1, 2), True)}
+    entry = store.read_index(tmp_path / "res", "sb3")[0]
+    traj = store.load_trajectories(tmp_path / "res" / "sb3" / entry["key"])
+    # float32 actions are stored as the float64 of the float32 values
+    x = traj.states[:, :, :-1].reshape(-1, 2)
+    want = arm_pd(x).astype(np.float32).astype(np.float64).reshape(traj.actions.shape)
+    assert np.array_equal(traj.actions, np.clip(want, -10, 10))
+
+
+def test_per_row_calls_keep_a_batch_dependent_policy_batch_invariant():
+    from plants.unicycle import Unicycle  # seeds differ in their goals, so in their rows
+    safe = PolicyConfig(policy="example_policies:batch_mean")
+    checks.check_learner(Policy, safe, Unicycle, "sparse")  # per row: row i sees row i only
+    with pytest.raises(ContractError, match="depends on the batch"):
+        checks.check_learner(Policy, PolicyConfig(policy="example_policies:batch_mean",
+                                                  batched=True), Unicycle, "sparse")
+
+
+def test_a_wrong_shape_is_a_contract_error():
+    from plants.arm import Arm
+    arm = Arm(Arm.Config())
+    learner = Policy(PolicyConfig(policy="example_policies:wrong_shape"), arm.state_spec,
+                     arm.action_spec, [], [])
+    with pytest.raises(ContractError, match=r"returned shape \(1, 3\).*expected \(1, 1\)"):
+        learner.act(np.zeros((2, 2)), True)
+
+
+@pytest.mark.parametrize(("policy", "message"), [
+    ("no_colon", "is not 'module:callable'"),
+    ("no_such_module_xyz:f", "cannot import module 'no_such_module_xyz'"),
+    ("learners.policy:arm_pdd", "has no 'arm_pdd'. Did you mean 'arm_pd'"),
+    ("example_policies:Sb3Like", "is a class"),
+    ("example_policies:not_callable", "neither callable nor with a predict method"),
+])
+def test_a_bad_policy_string_is_one_line_exit_2_nothing_written(tmp_path, policy, message):
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        PolicyConfig(policy=policy)
+    grid = policy_grid(tmp_path, policy, name="bad")
+    res = cli("run", str(grid), "--out", str(tmp_path / "res"), "--progress", "none")
+    assert res.returncode == 2, res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and message in res.stderr
+    assert "Traceback" not in res.stderr and not (tmp_path / "res").exists()
+
+
+def test_version_is_part_of_the_cell_key(tmp_path):
+    from bench.grid import resolve_all
+    a = resolve_all(Grid.load(policy_grid(tmp_path, "learners.policy:arm_pd", name="a")))
+    b = resolve_all(Grid.load(policy_grid(tmp_path, "learners.policy:arm_pd", name="b",
+                                          extra='\nversion = "2"')))
+    assert {c.key for c in a}.isdisjoint(c.key for c in b)
