@@ -78,9 +78,14 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--by", default=None, metavar="AXIS",
                    help="with --grid: check the claims once per value of this axis "
                         "(an ablation; prints a table, exit status 0)")
-    rp = sub.add_parser("report", help="an HTML + Markdown report from stored results")
+    rp = sub.add_parser("report", help="an HTML + Markdown report of a grid's stored results")
     rp.add_argument("results", help="the results folder (as given to run --out)")
-    rp.add_argument("--paper", default="engel2014")
+    rp.add_argument("--grid", default=None,
+                    help="the grid to report (default: --paper's grid, else the only grid in "
+                         "RESULTS)")
+    rp.add_argument("--paper", default=None,
+                    help="add this paper's claims and figures (default: the paper whose grid "
+                         "it is, if any)")
     rp.add_argument("-o", "--output", required=True, help="folder for report.html, .md, PNGs")
     n = sub.add_parser("nightly", help="run grids through the cache, report, compare with the "
                                        "previous night (exit 1 on a regression)")
@@ -195,8 +200,9 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 def cmd_report(args: argparse.Namespace) -> int:
     from reports.report import build
-    res = build(Path(args.results), args.paper, Path(args.output))
-    print(f"report: {res['out'] / 'report.html'} and report.md, {len(res['figures'])} figures "
+    res = build(Path(args.results), args.paper, Path(args.output), grid=args.grid)
+    print(f"report of grid {res['grid']}" + (f" (paper {res['paper']})" if res["paper"] else "")
+          + f": {res['out'] / 'report.html'} and report.md, {len(res['figures'])} figures "
           f"({', '.join(res['figures'])}) in {res['seconds']:.1f} s")
     return 0
 

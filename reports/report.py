@@ -1,10 +1,19 @@
-"""``rewardlab report``: a self-contained HTML page and a Markdown twin from stored results.
+"""``rewardlab report RESULTS [--grid NAME] [--paper PAPER] -o DIR``: a self-contained HTML page
+and a Markdown twin, for the results of any grid.
 
-Built from the results folder only (no rerun): the claims table (Tables 2 and 3 beside ours
-for ``engel2014``; our thresholds for the navigation paper ``shaping``), the figures, and the
-provenance (grid file, cell keys, versions, commit, commands). A claim that cannot be evaluated
-on the stored results (e.g. too few blocks, a missing cell) is shown as such in the table; the
-rest of the report is still built.
+Built from the results folder only (no rerun). For every grid: an overview of the learning
+curves and, per cell, its learning curve with a 95 % bootstrap band, the final trial's
+responses, the reward components, the final-trial and (where it applies) step-response tables
+and its provenance (:mod:`reports.cells`); then the grid's provenance (grid file, versions,
+commit) and the commands that reproduce it. When the grid is a paper's (its claims file names
+it, or ``--paper`` is given for a paper-shaped grid of another name), the paper's sections are
+added: the claims table (Tables 2 and 3 beside ours for ``engel2014``; our thresholds for the
+navigation paper ``shaping``) and its figures (Figs. 3-8, or the navigation figures). A claim
+that cannot be evaluated on the stored results (e.g. too few blocks, a missing cell) is shown
+as such; the rest of the report is still built.
+
+Grid choice: ``--grid``; else the grid of ``--paper``; else the only grid in RESULTS (with
+several, a one-line error lists them).
 """
 
 from __future__ import annotations
@@ -17,15 +26,23 @@ import time
 from pathlib import Path
 from typing import Any
 
-from bench import atomic, claims, store
+from bench import atomic, store
 from bench.errors import ResultsError
 from bench.seeding import Role, generator
+from reports import cells as cell_sections
 
 REPORTED = ("engel2014", "shaping")  # papers with figures (the nightly builds their reports)
 
 NAV_NOTE = ("The paper gives no numbers and no experiment: claims N1–N3 are our measurable "
             "reading of its arguments, and every threshold (tolerance) below is ours, fixed "
             "before the grid was run.")
+
+
+# ---------------------------------------------------------------- claims
+# The only part of the report that uses bench.claims (being rewritten): it evaluates a paper's
+# claims on a grid and hands back what the report shows, already rendered.
+
+from bench import claims  # noqa: E402 - kept with the section that uses it
 
 
 @dataclasses.dataclass
@@ -53,14 +70,154 @@ def evaluate(claims_file: claims.ClaimsFile, cells: list[Any]) -> list[claims.Ve
             verdicts += claims.evaluate(dataclasses.replace(claims_file, claims=(claim,)), cells)
         except Exception as err:  # noqa: BLE001 - any failure of one claim is reported
             msg = f"{type(err).__name__}: {err}"
+            tol = "–" if claim.tolerance is None else f"ours: {claim.tolerance:g}"
             verdicts.append(FailedVerdict(claim, False, ours="(not evaluated)", ci="–",
-                                          paper="–", tolerance=_tolerance(claim), detail=msg,
-                                          error=msg))
+                                          paper="–", tolerance=tol, detail=msg, error=msg))
     return verdicts
 
 
-def _tolerance(claim: claims.Claim) -> str:
-    return "–" if claim.tolerance is None else f"ours: {claim.tolerance:g}"
+@dataclasses.dataclass
+class ClaimsPart:
+    """A paper's section, rendered: what the rest of the report shows of the claims."""
+
+    paper: str
+    title: str
+    navigation: bool
+    heading: str
+    note: str
+    markdown: str
+    html: str
+    records: list[dict[str, Any]]
+    verdicts: list[Any]
+    cells: list[Any]           # the claims engine's cells (the navigation figures read them)
+
+
+def paper_of_grid(grid: str) -> str | None:
+    """The paper whose claims file names ``grid``, if any."""
+    for path in sorted(claims.PAPERS.glob("*/claims.toml")):
+        if claims.load_claims(path.parent.name).grid == grid:
+            return path.parent.name
+    return None
+
+
+def paper_grid(paper: str) -> str:
+    return claims.load_claims(paper).grid
+
+
+def _claims_section(paper: str, results: Path, grid: str) -> ClaimsPart:
+    """Evaluate ``paper``'s claims on the stored cells of ``grid`` and render them."""
+    from reports import navigation
+    e = html.escape
+    claims_file = claims.load_claims(paper)
+    cells = claims.cells_for(claims_file, results, grid)
+    if not cells:
+        raise ResultsError(f"no cells of grid {grid} under {results}", f"run rewardlab run {grid}")
+    verdicts = evaluate(claims_file, cells)
+    nav = navigation.is_navigation(claims_file)
+    heading = ("Claims (the thresholds are ours: the paper gives no numbers)" if nav
+               else "Claims (Tables 2 and 3 beside ours)")
+    note = NAV_NOTE if nav else ""
+    md = [claims.table(verdicts), ""]
+    for v in verdicts:
+        if isinstance(v, FailedVerdict):
+            md += [f"- **{v.claim.id} could not be evaluated** on these results: {v.error}"]
+        elif v.claim.status == "deviates":
+            md += [f"- **{v.claim.id} deviates**: {v.claim.deviation}"]
+    md += ["", "Tolerances and their reasons:", ""]
+    md += [f"- {v.claim.id}: {v.tolerance}; {v.claim.reason}" for v in verdicts]
+
+    def why(v: Any) -> str:
+        if isinstance(v, FailedVerdict):
+            return f"not evaluated: {v.error}"
+        return v.claim.deviation if v.claim.status == "deviates" else v.claim.reason
+
+    rows = "".join(
+        f"<tr class='{'ok' if v.expected else 'bad'}'><td>{e(v.claim.id)}</td>"
+        f"<td>{e(v.claim.source)}</td><td>{e(v.paper)}</td><td>{e(v.ours)}</td>"
+        f"<td>{e(v.ci)}</td><td>{e(v.tolerance)}</td><td>{e(v.label)}</td>"
+        f"<td>{e(why(v))}</td></tr>" for v in verdicts)
+    table = ("<table><tr><th>claim</th><th>source</th><th>paper</th><th>ours</th>"
+             "<th>95 % CI</th><th>tolerance</th><th>verdict</th><th>reason / deviation</th>"
+             f"</tr>{rows}</table>")
+    records = [{"id": v.claim.id, "holds": v.holds, "status": v.claim.status, "ours": v.ours,
+                "ci": v.ci, "paper": v.paper, "values": v.values,
+                **({"error": v.error} if isinstance(v, FailedVerdict) else {})}
+               for v in verdicts]
+    return ClaimsPart(paper=claims_file.paper, title=claims_file.title, navigation=nav,
+                      heading=heading, note=note, markdown="\n".join(md), html=table,
+                      records=records, verdicts=verdicts, cells=cells)
+
+
+# ---------------------------------------------------------------- grid choice
+
+def grids_in(results: Path) -> list[str]:
+    return sorted(p.parent.name for p in Path(results).glob("*/index.json"))
+
+
+def choose_grid(results: Path, grid: str | None, paper: str | None) -> str:
+    """``grid``, else ``paper``'s grid, else the only grid in ``results`` (module docstring)."""
+    found = grids_in(results)
+    if grid is None and paper is not None:
+        grid = paper_grid(paper)
+    if grid is None:
+        if len(found) == 1:
+            return found[0]
+        if not found:
+            raise ResultsError(f"no results under {results}",
+                               "give the folder that run --out wrote (it holds <grid>/index.json)")
+        raise ResultsError(f"{results} holds the results of {len(found)} grids: "
+                           f"{', '.join(found)}", "choose one with --grid NAME")
+    if grid not in found:
+        raise ResultsError(f"no results for grid '{grid}' under {results}"
+                           + (f" (it holds {', '.join(found)})" if found else ""),
+                           f"run rewardlab run {grid} --out {results}, or choose another --grid")
+    return grid
+
+
+# ---------------------------------------------------------------- build
+
+def build(results: Path, paper: str | None = None, out: Path | None = None,
+          grid: str | None = None) -> dict[str, Any]:
+    """Write ``out/report.html``, ``out/report.md`` and the PNGs; returns what was written."""
+    from reports import navigation
+    if out is None:
+        raise ResultsError("no output folder", "give -o DIR")
+    start = time.perf_counter()
+    results, out = Path(results), Path(out)
+    grid = choose_grid(results, grid, paper)
+    if paper is None:
+        paper = paper_of_grid(grid)
+    summaries = cell_sections.load_cells(results, grid)
+    if not summaries:
+        raise ResultsError(f"no cells of grid {grid} under {results}", f"run rewardlab run {grid}")
+    part = _claims_section(paper, results, grid) if paper else None
+    out.mkdir(parents=True, exist_ok=True)
+
+    overview = [("learning_curves.png", cell_sections.learning_curves(
+        summaries, out / "learning_curves.png"))]
+    paper_figs: list[tuple[str, str]] = []
+    if part is not None and part.navigation:
+        rng = generator(summaries[0].base_seed, 0, Role.STATISTICS)
+        paper_figs = navigation.figures(results, grid, part.cells, rng, out)
+    elif part is not None:
+        paper_figs = _arm_figures(results, grid, out)
+    per_cell = []
+    for i, cell in enumerate(summaries):
+        name = f"cell{i + 1:02d}_{cell.key}.png"
+        per_cell.append((cell, name, cell_sections.cell_figure(cell, out / name)))
+    prov = _provenance(results, grid, summaries)
+    commands = _commands(results, grid, part.paper if part else None, prov)
+    md = _markdown(grid, results, part, overview, paper_figs, per_cell, prov, commands)
+    atomic.write_text(out / "report.md", md)
+    atomic.write_text(out / "report.html", _html(grid, results, part, overview, paper_figs,
+                                                 per_cell, prov, commands, out))
+    if part is not None:
+        atomic.write_text(out / "claims.json",
+                          json.dumps(part.records, indent=2, default=float) + "\n")
+    figures = [f for f, _ in overview] + [f for f, _ in paper_figs] + [f for _, f, _ in per_cell]
+    return {"out": out, "grid": grid, "paper": part.paper if part else None,
+            "figures": figures, "verdicts": part.verdicts if part else [],
+            "seconds": time.perf_counter() - start}
 
 
 def _cells_by_reward(results: Path, grid: str) -> tuple[dict[str, Any], dict[str, dict]]:
@@ -74,55 +231,6 @@ def _cells_by_reward(results: Path, grid: str) -> tuple[dict[str, Any], dict[str
         trajs[name] = store.load_trajectories(folder)
         records[name] = record
     return trajs, records
-
-
-def _provenance(results: Path, grid: str) -> dict[str, Any]:
-    gdir = store.grid_dir(results, grid)
-    metas = {}
-    for entry in store.read_index(results, grid):
-        meta_path = gdir / entry["key"] / "meta.json"
-        if meta_path.exists():
-            metas[entry["key"]] = json.loads(meta_path.read_text())
-    any_meta = next(iter(metas.values()), {})
-    return {"grid_file": (gdir / "grid.toml").read_text() if (gdir / "grid.toml").exists()
-            else "(missing)",
-            "cells": store.read_index(results, grid),
-            "versions": any_meta.get("versions", {}), "commit": any_meta.get("git_commit"),
-            "platform": any_meta.get("platform"),
-            "wall": {k: m.get("wall_time_s") for k, m in metas.items()}}
-
-
-def build(results: Path, paper: str, out: Path) -> dict[str, Any]:
-    """Write ``out/report.html``, ``out/report.md`` and the PNGs; returns what was written."""
-    from reports import navigation
-    start = time.perf_counter()
-    results, out = Path(results), Path(out)
-    claims_file = claims.load_claims(paper)
-    grid = claims_file.grid
-    cells = claims.cells_for(claims_file, results)
-    if not cells:
-        raise ResultsError(f"no cells of grid {grid} under {results}", f"run rewardlab run {grid}")
-    verdicts = evaluate(claims_file, cells)
-    out.mkdir(parents=True, exist_ok=True)
-    if navigation.is_navigation(claims_file):
-        first = cells[0].document
-        rng = generator(int(first["schedule"]["base_seed"]), 0, Role.STATISTICS)
-        figs = navigation.figures(results, grid, cells, rng, out)
-    else:
-        del cells  # the arm figures load the trajectories themselves
-        figs = _arm_figures(results, grid, out)
-    prov = _provenance(results, grid)
-    md = _markdown(claims_file, verdicts, figs, prov, results, grid)
-    atomic.write_text(out / "report.md", md)
-    atomic.write_text(out / "report.html", _html(claims_file, verdicts, figs, prov, results,
-                                                 grid, out))
-    atomic.write_text(out / "claims.json", json.dumps(
-        [{"id": v.claim.id, "holds": v.holds, "status": v.claim.status, "ours": v.ours,
-          "ci": v.ci, "paper": v.paper, "values": v.values,
-          **({"error": v.error} if isinstance(v, FailedVerdict) else {})} for v in verdicts],
-        indent=2, default=float) + "\n")
-    return {"out": out, "figures": [f for f, _ in figs], "verdicts": verdicts,
-            "seconds": time.perf_counter() - start}
 
 
 def _arm_figures(results: Path, grid: str, out: Path) -> list[tuple[str, str]]:
@@ -139,9 +247,7 @@ def _arm_figures(results: Path, grid: str, out: Path) -> list[tuple[str, str]]:
     figs: list[tuple[str, str]] = []
 
     def fig(name: str, draw: Any, *args: Any) -> None:
-        path = out / name
-        caption = draw(*args, path)
-        figs.append((name, caption))
+        figs.append((name, draw(*args, out / name)))
 
     fig("fig3_8_step_responses.png", figures.step_responses, trajs, target)
     fig("fig7_learning_curves.png", figures.learning_curves, trajs, rng)
@@ -153,83 +259,155 @@ def _arm_figures(results: Path, grid: str, out: Path) -> list[tuple[str, str]]:
     return figs
 
 
-def _commands(results: Path, grid: str, paper: str) -> list[str]:
-    return ["pip install -c constraints.txt .", f"rewardlab run {grid} --out {results}",
-            f"rewardlab claims {paper} --results {results}",
-            f"rewardlab report {results} --paper {paper} -o REPORT_DIR"]
+# ---------------------------------------------------------------- provenance
+
+def _provenance(results: Path, grid: str, summaries: list[Any]) -> dict[str, Any]:
+    gdir = store.grid_dir(results, grid)
+    source = (gdir / "grid.toml").read_text() if (gdir / "grid.toml").exists() else None
+    any_meta = next((c.meta for c in summaries if c.meta), {})
+    return {"grid_file": source or "(missing)", "grid_source": source,
+            "versions": any_meta.get("versions", {}), "commit": any_meta.get("git_commit"),
+            "platform": any_meta.get("platform"),
+            "experiments": min(len(c.seeds) for c in summaries),
+            "trials": summaries[0].trials, "steps": summaries[0].steps}
 
 
-def _claims_heading(claims_file) -> tuple[str, str]:
-    """The claims section's heading and the note under it."""
-    from reports import navigation
-    if navigation.is_navigation(claims_file):
-        return "Claims (the thresholds are ours: the paper gives no numbers)", NAV_NOTE
-    return "Claims (Tables 2 and 3 beside ours)", ""
+def _run_command(results: Path, grid: str, prov: dict[str, Any]) -> str:
+    """``rewardlab run`` of the stored grid file, with the overrides the stored cells show."""
+    from bench.grid import PAPERS, Grid
+    source = prov["grid_source"]
+    builtin = PAPERS / grid / "grid.toml"
+    if source is not None and builtin.is_file() and builtin.read_text() == source:
+        spec = grid
+    else:
+        spec = str(store.grid_dir(results, grid) / "grid.toml")
+    cmd = f"rewardlab run {spec} --out {results}"
+    try:
+        g = Grid.parse(source, spec) if source else None
+    except Exception:  # noqa: BLE001 - a stored grid file that no longer parses: no overrides
+        g = None
+    for key in ("experiments", "trials", "steps"):
+        if g is None or getattr(g, key) != prov[key]:
+            cmd += f" --{key} {prov[key]}"
+    return cmd
 
 
-def _markdown(claims_file, verdicts, figs, prov, results, grid) -> str:
-    heading, note = _claims_heading(claims_file)
-    lines = [f"# {claims_file.title}", "", f"Paper `{claims_file.paper}`, grid `{grid}`, "
-             f"results `{results}`.", "", f"## {heading}", ""]
-    lines += [note, ""] if note else []
-    lines += [claims.table(verdicts), ""]
-    for v in verdicts:
-        if isinstance(v, FailedVerdict):
-            lines += [f"- **{v.claim.id} could not be evaluated** on these results: {v.error}"]
-        elif v.claim.status == "deviates":
-            lines += [f"- **{v.claim.id} deviates**: {v.claim.deviation}"]
-    lines += ["", "Tolerances and their reasons:", ""]
-    lines += [f"- {v.claim.id}: {v.tolerance}; {v.claim.reason}" for v in verdicts]
-    lines += ["", "## Figures", ""]
-    for name, caption in figs:
+def _commands(results: Path, grid: str, paper: str | None, prov: dict[str, Any]) -> list[str]:
+    commit = prov["commit"]
+    out = [f"git checkout {commit.removesuffix('-dirty')}" if commit else
+           "# commit unknown (not run from a git checkout)",
+           "pip install -c constraints.txt .", _run_command(results, grid, prov)]
+    if paper:
+        out.append(f"rewardlab claims {paper} --results {results}"
+                   + ("" if paper_grid(paper) == grid else f" --grid {grid}"))
+    out.append(f"rewardlab report {results} --grid {grid}"
+               + (f" --paper {paper}" if paper and paper_grid(paper) != grid else "")
+               + " -o REPORT_DIR")
+    return out
+
+
+def _plugins(cell: Any) -> list[tuple[str, str]]:
+    doc = cell.document
+    rows = []
+    for sec in ("plant", "reward", "learner"):
+        part = doc[sec]
+        params = ", ".join(f"{k}={v}" for k, v in part["config"].items())
+        rows.append((sec, f"{part['name']} v{part['version']}: {params}"))
+    sched = doc["schedule"]
+    rows.append(("schedule", ", ".join(f"{k}={v}" for k, v in sched.items())))
+    meta = cell.meta
+    rows.append(("run", f"commit {meta.get('git_commit')}, {len(cell.seeds)} experiments "
+                        f"stored, wall time {meta.get('wall_time_s')} s"))
+    return rows
+
+
+def _tables(cell: Any) -> list[tuple[str, list[tuple[str, str]]]]:
+    """(title, [(row name, value)]) of a cell's tables."""
+    E = len(cell.seeds)
+    out = [("final trial: mean [95 % CI] over experiments",
+            [(k, cell_sections.fmt(*v, of=E)) for k, v in cell_sections.final_rows(cell).items()]
+            + [("diverged experiments", f"{int(cell.diverged.sum())} of {E}")])]
+    if cell_sections.step_response_applies(cell):
+        rows = cell_sections.step_response_rows(cell)
+        ok = int((~cell.diverged).sum())
+        out.append(("step response of the final trial (first state column; "
+                    "bench.metrics.step_response_metrics): mean [95 % CI]",
+                    [(f"{label} [{unit}]", cell_sections.fmt(*rows[k], of=ok))
+                     for k, label, unit in cell_sections.STEP_COLUMNS]))
+    return out
+
+
+# ---------------------------------------------------------------- rendering
+
+def _title(grid: str, part: ClaimsPart | None) -> str:
+    return f"{part.title} (grid {grid})" if part else f"rewardlab report: grid {grid}"
+
+
+def _markdown(grid, results, part, overview, paper_figs, per_cell, prov, commands) -> str:
+    lines = [f"# {_title(grid, part)}", "",
+             f"Grid `{grid}`, results `{results}`: {len(per_cell)} cells x "
+             f"{prov['experiments']} experiments x {prov['trials']} trials x {prov['steps']} "
+             "steps." + (f" Paper `{part.paper}`." if part else ""), ""]
+    if part is not None:
+        lines += [f"## {part.heading}", ""]
+        lines += [part.note, ""] if part.note else []
+        lines += [part.markdown, ""]
+    lines += ["## Figures", ""]
+    for name, caption in overview + paper_figs:
         lines += [f"![{name}]({name})", "", caption, ""]
+    lines += ["## Cells", ""]
+    for cell, name, caption in per_cell:
+        lines += [f"### `{cell.key}` {cell.label}", "", f"![{name}]({name})", "", caption, ""]
+        for title, rows in _tables(cell):
+            lines += [f"{title}:", "", "| | |", "|---|---|"]
+            lines += [f"| {k} | {v} |" for k, v in rows] + [""]
+        lines += ["Provenance:", ""] + [f"- {k}: {v}" for k, v in _plugins(cell)] + [""]
     lines += ["## Provenance", "", f"- commit: `{prov['commit']}`",
               f"- platform: {prov['platform']}",
               "- versions: " + ", ".join(f"{k} {v}" for k, v in sorted(prov["versions"].items())),
-              "", "Cells:", ""]
-    lines += [f"- `{c['key']}` {c['label']}" for c in prov["cells"]]
-    lines += ["", "Grid file:", "", "```toml", prov["grid_file"].rstrip(), "```", "",
-              "Reproduce:", "", "```bash", *_commands(results, grid, claims_file.paper), "```",
-              ""]
+              "", "Grid file:", "", "```toml", prov["grid_file"].rstrip(), "```", "",
+              "Reproduce:", "", "```bash", *commands, "```", ""]
     return "\n".join(lines)
 
 
-def _why(v: claims.Verdict) -> str:
-    if isinstance(v, FailedVerdict):
-        return f"not evaluated: {v.error}"
-    return v.claim.deviation if v.claim.status == "deviates" else v.claim.reason
-
-
-def _html(claims_file, verdicts, figs, prov, results, grid, out) -> str:
+def _html(grid, results, part, overview, paper_figs, per_cell, prov, commands, out) -> str:
     e = html.escape
-    rows = "".join(
-        f"<tr class='{'ok' if v.expected else 'bad'}'><td>{e(v.claim.id)}</td>"
-        f"<td>{e(v.claim.source)}</td><td>{e(v.paper)}</td><td>{e(v.ours)}</td>"
-        f"<td>{e(v.ci)}</td><td>{e(v.tolerance)}</td><td>{e(v.label)}</td>"
-        f"<td>{e(_why(v))}</td></tr>" for v in verdicts)
-    heading, note = _claims_heading(claims_file)
-    images = "".join(
-        f"<figure><img src='data:image/png;base64,"
-        f"{base64.b64encode((out / name).read_bytes()).decode()}' alt='{e(name)}'>"
-        f"<figcaption>{e(caption)}</figcaption></figure>" for name, caption in figs)
-    cells = "".join(f"<li><code>{e(c['key'])}</code> {e(c['label'])}</li>" for c in prov["cells"])
+
+    def figure(name: str, caption: str) -> str:
+        data = base64.b64encode((out / name).read_bytes()).decode()
+        return (f"<figure><img src='data:image/png;base64,{data}' alt='{e(name)}'>"
+                f"<figcaption>{e(caption)}</figcaption></figure>")
+
+    def table(rows: list[tuple[str, str]]) -> str:
+        return "<table>" + "".join(f"<tr><td>{e(k)}</td><td>{e(v)}</td></tr>"
+                                   for k, v in rows) + "</table>"
+
+    claims_html = ""
+    if part is not None:
+        claims_html = (f"<h2>{e(part.heading)}</h2>"
+                       + (f"<p>{e(part.note)}</p>" if part.note else "") + part.html)
+    cells_html = "".join(
+        f"<h3><code>{e(cell.key)}</code> {e(cell.label)}</h3>{figure(name, caption)}"
+        + "".join(f"<p>{e(title)}</p>{table(rows)}" for title, rows in _tables(cell))
+        + f"<p>provenance</p>{table(_plugins(cell))}" for cell, name, caption in per_cell)
     versions = ", ".join(f"{e(k)} {e(str(v))}" for k, v in sorted(prov["versions"].items()))
-    commands = "\n".join(_commands(results, grid, claims_file.paper))
+    summary = (f"Grid <code>{e(grid)}</code>, results <code>{e(str(results))}</code>: "
+               f"{len(per_cell)} cells x {prov['experiments']} experiments x {prov['trials']} "
+               f"trials x {prov['steps']} steps."
+               + (f" Paper <code>{e(part.paper)}</code>." if part else ""))
     return f"""<!doctype html>
-<html><head><meta charset="utf-8"><title>{e(claims_file.title)}</title>
+<html><head><meta charset="utf-8"><title>{e(_title(grid, part))}</title>
 <style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}}
 table{{border-collapse:collapse;font-size:0.85em}}td,th{{border:1px solid #ccc;padding:4px}}
 tr.bad{{background:#fde8e8}}tr.ok{{background:#eefbea}}img{{max-width:100%}}
 figure{{margin:1.5em 0}}pre{{background:#f6f6f6;padding:1em;overflow:auto}}</style></head>
-<body><h1>{e(claims_file.title)}</h1>
-<p>Paper <code>{e(claims_file.paper)}</code>, grid <code>{e(grid)}</code>,
-results <code>{e(str(results))}</code>.</p>
-<h2>{e(heading)}</h2>{f"<p>{e(note)}</p>" if note else ""}
-<table><tr><th>claim</th><th>source</th><th>paper</th><th>ours</th><th>95 % CI</th>
-<th>tolerance</th><th>verdict</th><th>reason / deviation</th></tr>{rows}</table>
-<h2>Figures</h2>{images}
+<body><h1>{e(_title(grid, part))}</h1>
+<p>{summary}</p>
+{claims_html}
+<h2>Figures</h2>{"".join(figure(n, c) for n, c in overview + paper_figs)}
+<h2>Cells</h2>{cells_html}
 <h2>Provenance</h2><p>commit <code>{e(str(prov['commit']))}</code>; {e(str(prov['platform']))};
-{versions}</p><ul>{cells}</ul>
+{versions}</p>
 <h3>Grid file</h3><pre>{e(prov['grid_file'])}</pre>
-<h3>Reproduce</h3><pre>{e(commands)}</pre></body></html>
+<h3>Reproduce</h3><pre>{e(chr(10).join(commands))}</pre></body></html>
 """

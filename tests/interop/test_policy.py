@@ -119,3 +119,15 @@ def test_version_is_part_of_the_cell_key(tmp_path):
     b = resolve_all(Grid.load(policy_grid(tmp_path, "learners.policy:arm_pd", name="b",
                                           extra='\nversion = "2"')))
     assert {c.key for c in a}.isdisjoint(c.key for c in b)
+def test_claims_and_report_work_on_a_policy_grid(results, tmp_path):
+    res = cli("claims", "engel2014", "--results", str(results), "--grid", "engel2014-policy")
+    assert res.returncode in (0, 1), res.stderr  # 1: claims not as recorded (it learns nothing)
+    assert "| T3-quadratic" in res.stdout and "Traceback" not in res.stderr
+    res = cli("report", str(results), "--grid", "engel2014-policy", "--paper", "engel2014",
+              "-o", str(tmp_path / "rep"))
+    assert res.returncode == 0, res.stderr
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "T3-quadratic" in md and "learners.policy:arm_pd" in md
+    assert (tmp_path / "rep" / "fig3_8_step_responses.png").stat().st_size > 1000
+
+

@@ -56,11 +56,12 @@ def test_shaping_is_reported_nightly():
 
 def test_report_writes_html_markdown_and_navigation_figures(results, tmp_path, capsys):
     assert main(["report", str(results), "--paper", "shaping", "-o", str(tmp_path)]) == 0
-    assert "3 figures" in capsys.readouterr().out
+    # the paper's 3 figures, the learning-curve overview and one figure per cell (4 cells)
+    assert "8 figures" in capsys.readouterr().out
     for name in ("report.html", "report.md", *FIGURES):
         assert (tmp_path / name).stat().st_size > 1000, name
     html = (tmp_path / "report.html").read_text()
-    assert html.count("data:image/png;base64,") == 3
+    assert html.count("data:image/png;base64,") == len(list(tmp_path.glob("*.png"))) == 8
     assert "the paper gives no numbers" in html
     md = (tmp_path / "report.md").read_text()
     assert "thresholds are ours" in md and "```toml" in md and 'name = "shaping"' in md
@@ -113,7 +114,8 @@ def test_navigation_figures_read_only_what_they_need(results, tmp_path, monkeypa
     monkeypatch.setattr(store, "load_trajectories", forbidden)
     monkeypatch.setattr(store, "load_steps", forbidden)
     res = report.build(results, "shaping", tmp_path)
-    assert res["figures"] == list(FIGURES)
+    assert [f for f in res["figures"] if f.startswith("nav_")] == list(FIGURES)
+    assert len(res["figures"]) == 1 + len(FIGURES) + 4  # overview, paper, one per cell
 
 
 def test_paths_pick_the_differential_cells_and_label_learners(results):

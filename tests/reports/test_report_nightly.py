@@ -40,7 +40,9 @@ def test_report_writes_html_markdown_and_figures(results, tmp_path):
                  "fig6_normalised_discounted.png"):
         assert (tmp_path / name).stat().st_size > 1000, name
     html = (tmp_path / "report.html").read_text()
-    assert html.count("data:image/png;base64,") == 4  # self-contained
+    pngs = list(tmp_path.glob("*.png"))
+    assert len(pngs) == 4 + 1 + 3  # the paper's figures, the overview, one per cell
+    assert html.count("data:image/png;base64,") == len(pngs)  # self-contained
     md = (tmp_path / "report.md").read_text()
     assert "T3-quadratic" in md and "engel2014" in md and "```toml" in md
 

@@ -1,0 +1,360 @@
+"""The per-cell sections of a report, for any grid (``rewardlab report RESULTS --grid NAME``).
+
+Built from the results folder only. Per cell: the learning curve (mean return per trial over
+experiments, 95 % percentile bootstrap band of the mean from :func:`bench.stats.bootstrap_ci`),
+the final trial's responses (every experiment's states and actions against time, the median
+experiment bold, the reward's target dashed), the reward components (each additive part summed
+over a trial, mean over experiments) and the plant's events per trial, a final-trial table
+(return, events) and, where it applies, the step-response table
+(:func:`bench.metrics.step_response_metrics` and :func:`bench.metrics.steady_state_error` on the
+final trial), plus each cell's provenance.
+
+Memory: a cell is read per seed and per column (``pyarrow.parquet``), keeping the trial records,
+the final trial's rows and the per-trial sums of the reward parts and events; whole
+trajectories are never loaded (the ``shaping`` grid stores ~1.3 GB of states).
+
+The step-response table applies to a cell whose reward has a ``target`` with one value per
+state column, whose first state column is a wrapped angle, and whose experiments all start the
+final trial at the same angle, different from the target (the arm of Engel et al.: x_0 = [π, 0],
+φ_d = π/2); for other plants (e.g. the unicycle) it is left out.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow.parquet as pq
+from matplotlib.ticker import MaxNLocator
+
+from bench import metrics, stats, store
+from bench.errors import ResultsError
+from bench.seeding import Role, generator
+from reports.figures import _save as save
+from reports.figures import plt
+
+N_RESAMPLES = 2000  # per trial of a learning curve: a band for the eye, not a claim
+
+
+@dataclass
+class CellSummary:
+    """What the per-cell sections need of one stored cell (E experiments, T trials, S steps)."""
+
+    key: str
+    label: str
+    document: dict[str, Any]
+    info: dict[str, Any]
+    meta: dict[str, Any]
+    seeds: np.ndarray                   # (E,)
+    returns: np.ndarray                 # (E, T)
+    discounted: np.ndarray              # (E, T)
+    diverged: np.ndarray                # (E,) bool
+    final_states: np.ndarray            # (E, S+1, n), the final trial
+    final_actions: np.ndarray           # (E, S, m)
+    parts: dict[str, np.ndarray] = field(default_factory=dict)   # name -> (E, T) trial sums
+    events: dict[str, np.ndarray] = field(default_factory=dict)  # name -> (E, T) trial counts
+
+    @property
+    def trials(self) -> int:
+        return int(self.info["trials"])
+
+    @property
+    def steps(self) -> int:
+        return int(self.info["steps"])
+
+    @property
+    def dt(self) -> float:
+        return float(self.info["dt"])
+
+    @property
+    def base_seed(self) -> int:
+        return int(self.document["schedule"]["base_seed"])
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        raise ResultsError(f"results file {path} is missing or corrupt",
+                           "rerun the grid (rewardlab run GRID --out RESULTS)") from None
+
+
+def load_cell(folder: Path, label: str) -> CellSummary:
+    """Read one cell (see the module docstring: per seed, per column)."""
+    record = store.read_cell(folder)
+    info = _read_json(folder / "trajectory_info.json")
+    meta = _read_json(folder / "meta.json") if (folder / "meta.json").exists() else {}
+    seeds = sorted(store.completed_seeds(folder, check=False))
+    if not seeds:
+        raise ResultsError(f"no complete seeds in {folder}", "run the grid first")
+    T, S = int(info["trials"]), int(info["steps"])
+    states, actions = list(info["state_names"]), list(info["action_names"])
+    parts, events = list(info.get("component_names", [])), list(info.get("event_names", []))
+    columns = ([f"state.{n}" for n in states] + [f"action.{n}" for n in actions]
+               + [f"reward.{n}" for n in parts] + [f"event.{n}" for n in events])
+    E = len(seeds)
+    out = CellSummary(key=record["key"], label=label, document=record["document"], info=info,
+                      meta=meta, seeds=np.asarray(seeds, dtype=np.int64),
+                      returns=np.empty((E, T)), discounted=np.empty((E, T)),
+                      diverged=np.zeros(E, dtype=bool),
+                      final_states=np.empty((E, S + 1, len(states))),
+                      final_actions=np.empty((E, S, len(actions))),
+                      parts={n: np.empty((E, T)) for n in parts},
+                      events={n: np.empty((E, T)) for n in events})
+    for b, seed in enumerate(seeds):
+        steps_path, trials_path = store.seed_paths(folder, seed)
+        try:
+            tr = pq.read_table(trials_path, columns=["return", "discounted_return", "diverged"])
+            st = pq.read_table(steps_path, columns=columns)
+        except Exception:
+            raise ResultsError(f"results of seed {seed} in {folder} are corrupt or incomplete",
+                               "delete the seed's files, or rerun with --force") from None
+        if st.num_rows != T * (S + 1) or tr.num_rows != T:
+            raise ResultsError(f"results of seed {seed} in {folder} have the wrong length",
+                               "delete the seed's files and rerun")
+        out.returns[b] = tr.column("return").to_numpy()
+        out.discounted[b] = tr.column("discounted_return").to_numpy()
+        out.diverged[b] = bool(tr.column("diverged").to_numpy(zero_copy_only=False).any())
+
+        def col(name: str) -> np.ndarray:
+            return st.column(name).to_numpy().reshape(T, S + 1)
+
+        for j, n in enumerate(states):
+            out.final_states[b, :, j] = col(f"state.{n}")[-1]
+        for j, n in enumerate(actions):
+            out.final_actions[b, :, j] = col(f"action.{n}")[-1, :S]
+        for n in parts:
+            out.parts[n][b] = col(f"reward.{n}")[:, :S].sum(axis=1)
+        for n in events:
+            out.events[n][b] = col(f"event.{n}")[:, :S].sum(axis=1)
+    return out
+
+
+def load_cells(results: Path, grid: str) -> list[CellSummary]:
+    return [load_cell(store.grid_dir(results, grid) / e["key"], e["label"])
+            for e in store.read_index(results, grid)]
+
+
+# ---------------------------------------------------------------- statistics
+
+def cell_rng(cell: CellSummary) -> np.random.Generator:
+    """The statistics stream of a cell: the seed tree's STATISTICS role, keyed by the cell."""
+    return generator(cell.base_seed, int(cell.key[:8], 16), Role.STATISTICS)
+
+
+def mean_ci(values: np.ndarray, rng: np.random.Generator,
+            n_resamples: int = N_RESAMPLES) -> tuple[float, float, float, int]:
+    """Mean of the finite values, its 95 % percentile bootstrap CI (NaN with fewer than 2),
+    and how many values were finite."""
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return float("nan"), float("nan"), float("nan"), 0
+    if v.size < 2:
+        return float(v[0]), float("nan"), float("nan"), 1
+    ci = stats.bootstrap_ci(v, rng, n_resamples=n_resamples, method="percentile")
+    return ci.estimate, ci.low, ci.high, int(v.size)
+
+
+def learning_band(cell: CellSummary) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per trial: mean return over the experiments that have not diverged, and its 95 %
+    bootstrap band (the rng is the cell's, drawn trial after trial)."""
+    rng = cell_rng(cell)
+    rows = cell.returns[~cell.diverged]
+    T = cell.returns.shape[1]
+    mean, lo, hi = (np.full(T, np.nan) for _ in range(3))
+    for t in range(T):
+        mean[t], lo[t], hi[t], _ = mean_ci(rows[:, t], rng)
+    return mean, lo, hi
+
+
+def _target(cell: CellSummary) -> list[float] | None:
+    target = (cell.document.get("reward", {}).get("config", {}) or {}).get("target")
+    n = len(cell.info["state_names"])
+    if isinstance(target, list) and len(target) == n:
+        return [float(v) for v in target]
+    return None
+
+
+def step_response_applies(cell: CellSummary) -> bool:
+    target = _target(cell)
+    wrap = list(cell.info.get("state_wrap", []))
+    if target is None or not wrap or not wrap[0]:
+        return False
+    start = cell.final_states[~cell.diverged, 0, 0]
+    return bool(start.size and np.all(start == start[0]) and start[0] != target[0])
+
+
+STEP_COLUMNS = (("rise_time", "rise time 10–90 %", "s"),
+                ("settling_time", "settling time (2 %)", "s"),
+                ("overshoot", "overshoot", "%"),
+                ("reach_time", "time to 90 %", "s"),
+                ("steady_state_error", "steady-state error (last 25)", "rad"))
+
+
+def step_response_rows(cell: CellSummary) -> dict[str, tuple[float, float, float, int]]:
+    """Mean [95 % CI] over the experiments (and how many define it) of each step-response
+    metric of the final trial, on its first (angle) state column."""
+    ok = ~cell.diverged
+    phi = cell.final_states[ok, :, 0]
+    target = _target(cell)[0]
+    sr = metrics.step_response_metrics(phi, float(phi[0, 0]), target, cell.dt)
+    values = {"rise_time": sr.rise_time, "settling_time": sr.settling_time,
+              "overshoot": sr.overshoot, "reach_time": sr.reach_time,
+              "steady_state_error": metrics.steady_state_error(phi, target,
+                                                               last=min(25, phi.shape[1]))}
+    rng = cell_rng(cell)
+    return {k: mean_ci(v, rng) for k, v in values.items()}
+
+
+def final_rows(cell: CellSummary) -> dict[str, tuple[float, float, float, int]]:
+    """The final trial's return, discounted return and event counts: mean [95 % CI]."""
+    ok = ~cell.diverged
+    rng = cell_rng(cell)
+    out = {"return": mean_ci(cell.returns[ok, -1], rng),
+           "discounted return": mean_ci(cell.discounted[ok, -1], rng)}
+    for name, v in cell.events.items():
+        out[f"{name} events"] = mean_ci(v[ok, -1], rng)
+    return out
+
+
+def fmt(estimate: float, low: float, high: float, n: int, of: int) -> str:
+    if n == 0:
+        return "n.a."
+    text = f"{estimate:.4g}" + (f" [{low:.4g}, {high:.4g}]" if np.isfinite(low) else "")
+    return text + (f" (n = {n}/{of})" if n < of else "")
+
+
+# ---------------------------------------------------------------- figures
+
+def learning_curves(cells: list[CellSummary], path: Path) -> str:
+    """Every cell's learning curve on one plot (the overview)."""
+    fig, ax = plt.subplots(figsize=(9, 4.4))
+    for i, cell in enumerate(cells):
+        mean, lo, hi = learning_band(cell)
+        t = np.arange(1, len(mean) + 1)
+        ax.fill_between(t, lo, hi, color=f"C{i % 10}", alpha=0.18, lw=0)
+        ax.plot(t, mean, color=f"C{i % 10}", lw=1.5, marker="o" if len(t) < 12 else None,
+                ms=3, label=cell.label)
+    ax.set_xlabel("trial")
+    ax.set_ylabel("return (sum of rewards per trial)")
+    ax.set_title("learning curves: mean over experiments, 95 % bootstrap band")
+    ax.legend(fontsize=7, loc="best")
+    save(fig, path)
+    return ("Learning curves of every cell: the mean return per trial over the experiments "
+            "(diverged ones left out), with the 95 % percentile bootstrap band of the mean.")
+
+
+def _plane(ax: Any, cell: CellSummary, ok: np.ndarray) -> None:
+    """The final trial in the plane of the first two state columns (the arm's phase portrait,
+    the unicycle's path seen from above), every experiment, start dots, the target cross."""
+    names, units = cell.info["state_names"], cell.info["state_units"]
+    for i, row in enumerate(cell.final_states[ok]):
+        ax.plot(row[:, 0], row[:, 1], lw=0.8, color=f"C{i % 10}", alpha=0.8)
+        ax.plot(row[:1, 0], row[:1, 1], "o", ms=3, color=f"C{i % 10}")
+    target = _target(cell)
+    if target is not None:
+        ax.plot([target[0]], [target[1]], "kx", ms=9, mew=2, label="reward target")
+        ax.legend(fontsize=7)
+    if {"x", "y"} <= set(names[:2]):
+        ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel(f"{names[0]} [{units[0]}]")
+    ax.set_ylabel(f"{names[1]} [{units[1]}]")
+    ax.set_title(f"final trial: {names[1]} against {names[0]}")
+
+
+def cell_figure(cell: CellSummary, path: Path) -> str:
+    """One cell: learning curve, reward parts and events per trial, final-trial responses."""
+    names, units = cell.info["state_names"], cell.info["state_units"]
+    anames, aunits = cell.info["action_names"], cell.info["action_units"]
+    shown = list(range(min(3, len(names))))
+    ncol = max(2, len(shown) + 1)
+    fig, axes = plt.subplots(2, ncol, figsize=(4.0 * ncol, 7.0), squeeze=False)
+    ok = ~cell.diverged
+    E = int(ok.sum())
+    trials = np.arange(1, cell.trials + 1)
+    # learning curve
+    mean, lo, hi = learning_band(cell)
+    ax = axes[0][0]
+    ax.fill_between(trials, lo, hi, color="C0", alpha=0.25, lw=0, label="95 % bootstrap band")
+    ax.plot(trials, mean, color="C0", lw=1.5, marker="o" if cell.trials < 12 else None, ms=3,
+            label=f"mean return (n = {E})")
+    ax.set_xlabel("trial")
+    ax.set_ylabel("return")
+    ax.set_title("learning curve")
+    ax.legend(fontsize=7)
+    # reward parts and events per trial
+    ax = axes[0][1]
+    for i, (name, v) in enumerate(cell.parts.items()):
+        ax.plot(trials, v[ok].mean(axis=0), color=f"C{i}", lw=1.2, label=f"part {name}")
+    total = cell.returns[ok].mean(axis=0)
+    ax.plot(trials, total, color="k", lw=1, ls="--", label="reward (sum of the parts)")
+    ax.set_xlabel("trial")
+    ax.set_ylabel("sum over the trial (mean over experiments)")
+    ax.set_title("reward components per trial")
+    if cell.events:
+        tw = ax.twinx()
+        for i, (name, v) in enumerate(cell.events.items()):
+            tw.plot(trials, v[ok].mean(axis=0), color=f"C{i + 5}", lw=1, ls=":",
+                    label=f"{name} events (right axis)")
+        tw.set_ylabel("events per trial")
+        tw.legend(fontsize=7, loc="lower right")
+    ax.legend(fontsize=7, loc="upper left")
+    if ncol > 2 and len(names) >= 2:
+        _plane(axes[0][2], cell, ok)
+    for j in range(3 if len(names) >= 2 else 2, ncol):
+        axes[0][j].axis("off")
+    for ax in axes[0][:2]:
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    # final trial: states and actions against time
+    t = np.arange(cell.steps + 1) * cell.dt
+    target = _target(cell)
+    final = cell.final_states[ok]
+    median = None
+    if E:
+        end = np.nanmean(np.abs(final[:, -min(25, final.shape[1]):, shown[0]]
+                                - (target[0] if target else 0.0)), axis=1)
+        median = int(np.argsort(end)[(E - 1) // 2])
+    for j, col in enumerate(shown):
+        ax = axes[1][j]
+        for row in final:
+            ax.plot(t, row[:, col], color="0.7", lw=0.7)
+        if median is not None:
+            ax.plot(t, final[median, :, col], color="C3", lw=1.8,
+                    label=f"median experiment (seed {cell.seeds[ok][median]})")
+        if target is not None:
+            ax.axhline(target[col], color="k", ls="--", lw=1, label="reward target")
+        ax.set_xlabel("time in the final trial [s]")
+        ax.set_ylabel(f"{names[col]} [{units[col]}]")
+        ax.set_title(f"final trial: {names[col]}")
+        ax.legend(fontsize=7)
+    ax = axes[1][len(shown)]
+    for i, (name, unit) in enumerate(zip(anames, aunits)):
+        for row in cell.final_actions[ok]:
+            ax.step(t[:-1], row[:, i], where="post", color="0.7", lw=0.7)
+        if median is not None:
+            ax.step(t[:-1], cell.final_actions[ok][median, :, i], where="post", color="C3",
+                    lw=1.5, label=f"{name} [{unit}], median experiment")
+    ax.set_xlabel("time in the final trial [s]")
+    ax.set_ylabel("applied action")
+    ax.set_title("final trial: actions")
+    if median is not None:
+        ax.legend(fontsize=7)
+    for j in range(len(shown) + 1, ncol):
+        axes[1][j].axis("off")
+    fig.suptitle(f"cell {cell.key}: {cell.label}", fontsize=10)
+    save(fig, path, rect=(0, 0, 1, 0.96))
+    return (f"Cell {cell.key} ({cell.label}). Top: the learning curve (mean return per trial, "
+            "95 % bootstrap band) and the reward's additive parts summed per trial"
+            + (" with the plant's events per trial" if cell.events else "")
+            + (f", and the final trial in the ({names[0]}, {names[1]}) plane (dots: the "
+               "starts" + ("; cross: the reward's target" if target else "") + ")"
+               if len(names) >= 2 else "")
+            + ". Bottom: the final trial of every experiment (grey) against time, the median "
+            + ("experiment (by the distance to the target over the last 25 samples; red) and "
+               "the reward's target (dashed): " if target else
+               f"experiment (by |{names[0]}| over the last 25 samples; red): ")
+            + ", ".join(names[c] for c in shown) + " and the actions.")
