@@ -36,6 +36,13 @@ each cell and format:
    (a killed write, a failed job, an earlier ``--log none``) are written from Parquet right
    away, one file per run of consecutive seeds.
 
+Companions: a format's writer may write files beside each of its files, for the same seeds,
+named ``seeds-A-B<suffix>`` with a suffix of :data:`COMPANIONS` (the MCAP writer: the Foxglove
+layout, and the ROS 2 bag of a navigation job). They are complete before their file is renamed
+into place, so its file is their commit point: coverage is that file's, a companion is deleted
+with it (stale) and whenever it has none (e.g. a run killed between the two renames), and the
+rewrite of the file rewrites its companions.
+
 A format that is disabled in a run (``--log none``, ``--no-rerun``, ``--no-mcap``) writes
 nothing and repairs nothing; a later run with it enabled completes the coverage. A failure
 while writing a log is reported on stderr and leaves the results intact; the next run writes
@@ -61,6 +68,8 @@ if TYPE_CHECKING:
 MODES = ("all", "final", "none")
 FORMATS = ("rrd", "mcap")
 NAME_RE = re.compile(r"^seeds-(\d{6,})-(\d{6,})\.(rrd|mcap)$")
+COMPANIONS: dict[str, tuple[str, ...]] = {"mcap": (".ros2.mcap", ".foxglove-layout.json")}
+"""Suffixes of the companion files of each format (see the module docstring)."""
 PAUSE_ENV = "REWARDLAB_TEST_PAUSE_LOG"
 
 
@@ -105,6 +114,18 @@ def file_name(first: int, last: int, fmt: str) -> str:
     return f"seeds-{first:06d}-{last:06d}.{fmt}"
 
 
+def companion(folder: Path, first: int, last: int, fmt: str, suffix: str) -> Path:
+    """The companion ``suffix`` (one of ``COMPANIONS[fmt]``) of a file of seeds first … last."""
+    if suffix not in COMPANIONS.get(fmt, ()):
+        raise ValueError(f"{suffix!r} is not a companion of format {fmt}")
+    return Path(folder) / f"seeds-{first:06d}-{last:06d}{suffix}"
+
+
+def _companions_of(path: Path, fmt: str) -> list[Path]:
+    stem = path.name[:-len(f".{fmt}")]
+    return [path.with_name(stem + suffix) for suffix in COMPANIONS.get(fmt, ())]
+
+
 def runs(seeds: Iterable[int]) -> list[list[int]]:
     """Maximal runs of consecutive integers, in order."""
     out: list[list[int]] = []
@@ -125,6 +146,8 @@ def log_files(folder: Path, fmt: str) -> dict[Path, range | None]:
         return found
     for p in sorted(d.iterdir()):
         if not p.name.startswith("seeds-") or not p.name.endswith(f".{fmt}"):
+            continue
+        if any(p.name.endswith(c) for c in COMPANIONS.get(fmt, ())):
             continue
         m = NAME_RE.match(p.name)
         first, last = (int(m.group(1)), int(m.group(2))) if m else (0, -1)
@@ -223,6 +246,11 @@ class GridLogs:
         for rng in files.values():
             for s in rng or ():
                 seen[s] = seen.get(s, 0) + 1
+        mains = {p.name for p in files}
+        for suffix in COMPANIONS.get(fmt, ()):
+            for c in log_dir(folder).glob(f"seeds-*{suffix}"):
+                if c.name[:-len(suffix)] + f".{fmt}" not in mains:
+                    c.unlink(missing_ok=True)  # a companion without its file
         enabled = fmt in self.options.formats
         covered: set[int] = set()
         pending: list[_Pending] = []
@@ -234,6 +262,8 @@ class GridLogs:
                 covered |= seeds
                 continue
             path.unlink(missing_ok=True)
+            for c in _companions_of(path, fmt):
+                c.unlink(missing_ok=True)
             if enabled and seeds & redo:
                 pending.append(_Pending(seeds={s for s in seeds if s in stored or s in redo},
                                         waiting=seeds & redo))

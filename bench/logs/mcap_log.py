@@ -571,16 +571,40 @@ def job_metadata(traj: Trajectories, ctx: JobContext, scene: Any = None
 
 
 def write(path: Path, traj: Trajectories, ctx: JobContext) -> dict[str, int]:
-    """Write the MCAP file of ``traj`` (the job's seeds) to ``path``."""
-    from bench.logs import nav, pause_point
+    """Write the MCAP file of ``traj`` (the job's seeds) to ``path``, and its companions
+    (:data:`bench.logs.COMPANIONS`) beside it: the Foxglove layout and, for a navigation-like
+    plant, the ROS 2 bag (:mod:`bench.logs.ros2bag`). The companions are complete, under their
+    final names, before this file is: its rename is the commit point of the three."""
+    from bench import atomic
+    from bench.logs import companion, foxglove, nav, pause_point, ros2bag
     scene = nav.scene_from_json(traj.info, ctx.cell_json)
-    extra_channels: list[ChannelSpec] = []
-    extra = None
+    arm = foxglove.arm_scene(traj.info, ctx.cell_json)
+    folder = Path(path).parent
+    atomic.write_text(companion(folder, ctx.first, ctx.last, "mcap", foxglove.LAYOUT_SUFFIX),
+                      foxglove.layout(traj, ctx, arm, scene))
     if scene is not None:
-        extra_channels, extra = nav_sources(traj, ctx, scene, offset=2 * len(traj.seeds))
-    channels, blocks = json_sources(traj, ctx, extra)
-    # the profile stays "": the file mixes JSON channels with the ROS 2 (CDR) ones, and the
-    # ros2 profile requires every channel to be CDR
+        atomic.write_with(companion(folder, ctx.first, ctx.last, "mcap", ros2bag.SUFFIX),
+                          lambda tmp: ros2bag.write(tmp, traj, ctx, scene))
+    offset = 2 * len(traj.seeds)
+    extra_channels: list[ChannelSpec] = []
+    sources: list[Callable[[list[int]], list[Batch]]] = []
+    if scene is not None:
+        for make in (nav_sources, foxglove.nav_sources):
+            chans, batches = make(traj, ctx, scene, offset=offset)
+            extra_channels += chans
+            sources.append(batches)
+            offset += len(chans)
+    if arm is not None:
+        chans, batches = foxglove.arm_sources(traj, ctx, arm, offset=offset)
+        extra_channels += chans
+        sources.append(batches)
+
+    def extra(trials: list[int]) -> list[Batch]:
+        return [b for source in sources for b in source(trials)]
+
+    channels, blocks = json_sources(traj, ctx, extra if sources else None)
+    # the profile stays "": the file mixes JSON, protobuf and CDR channels (the ros2 profile
+    # requires every channel to be CDR: that is the .ros2.mcap companion)
     with open(path, "wb") as fh:
         return write_file(fh, channels + extra_channels, blocks(),
                           job_metadata(traj, ctx, scene), profile="",

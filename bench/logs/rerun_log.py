@@ -10,6 +10,9 @@ whole arrays (never per-step ``rr.log``). Entities of experiment 7 (``/exp/007``
     /exp/007/event/<name>              the plant's events, if any       (trial, step, time)
     /exp/007/learning/return           per-trial return: the learning curve   (trial, time)
     /exp/007/learning/discounted_return, /exp/007/learning/diag/<name>        (trial, time)
+    /exp/007/arm/link                  arm-like plants: the link, a line from the joint to
+                                       (l sin φ_k, l cos φ_k), per stored row (trial, step, time)
+    /exp/007/arm/target                the reward's target angle, a line (static)
 
 Timelines: ``trial`` (sequence), ``step`` (sequence within the trial) and ``time`` (duration,
 the interaction time ``(trial · steps + step) · dt``; a trial's row is at the end of the trial).
@@ -77,10 +80,21 @@ def arena_view(selected: int, scene: Any) -> Any:
                              contents=["+ /arena/**", f"+ {e}/nav/**"], **kw)
 
 
-def blueprint(app_id: str, seeds: Sequence[int], selected: int, scene: Any = None) -> Any:
+def arm_view(selected: int, arm: Any) -> Any:
+    """The selected experiment's arm: the link and the target angle (``Spatial2DView``, y up
+    through :data:`FLIP`, φ = 0 pointing up)."""
+    import rerun.blueprint as rrb
+    r = 1.15 * arm.length
+    return rrb.Spatial2DView(name=f"experiment {selected}: arm", origin=f"{exp_path(selected)}/arm",
+                             visual_bounds=rrb.VisualBounds2D(x_range=[-r, r], y_range=[-r, r]))
+
+
+def blueprint(app_id: str, seeds: Sequence[int], selected: int, scene: Any = None,
+              arm: Any = None) -> Any:
     """The default layout: the selected experiment's state, action and reward over time, and
     the learning curves (return per trial) of every experiment in the file; with a navigation
-    scene (:mod:`bench.logs.nav`) the arena seen from above comes first."""
+    scene (:mod:`bench.logs.nav`) the arena seen from above comes first, with an arm-like plant
+    (:func:`bench.logs.foxglove.arm_scene`) the picture of the arm."""
     import rerun.blueprint as rrb
     e = exp_path(selected)
     first, last = int(min(seeds)), int(max(seeds))
@@ -93,11 +107,14 @@ def blueprint(app_id: str, seeds: Sequence[int], selected: int, scene: Any = Non
     curves = rrb.TimeSeriesView(
         name=f"learning curves: return per trial, experiments {first}-{last}", origin="/exp",
         contents=[f"+ {exp_path(s)}/learning/return" for s in seeds])
-    if scene is None:
-        root = rrb.Horizontal(left, curves, column_shares=[3, 2], name="rewardlab")
-    else:
+    if scene is not None:
         root = rrb.Horizontal(arena_view(selected, scene), left, curves,
                               column_shares=[3, 2, 2], name="rewardlab")
+    elif arm is not None:
+        root = rrb.Horizontal(arm_view(selected, arm), left, curves,
+                              column_shares=[2, 3, 2], name="rewardlab")
+    else:
+        root = rrb.Horizontal(left, curves, column_shares=[3, 2], name="rewardlab")
     _stable_ids(app_id, root)
     return rrb.Blueprint(root, rrb.TimePanel(timeline="time", state="expanded"),
                          auto_layout=False, auto_views=False)
@@ -181,6 +198,58 @@ def _log_nav(rec: Any, e: str, states: np.ndarray, trials: np.ndarray, S: int, d
                      columns=rr.LineStrips2D.columns(strips=strips))
 
 
+LINK_COLOR, TARGET_COLOR = (40, 120, 255), (40, 200, 80)
+
+
+class _ArrowBatch:
+    """A component batch given as its Arrow array (``ComponentBatchLike``)."""
+
+    def __init__(self, array: Any) -> None:
+        self._array = array
+
+    def as_arrow_array(self) -> Any:
+        return self._array
+
+
+def _strips_column(strips: np.ndarray) -> Any:
+    """The ``LineStrips2D:strips`` column of N two-point strips (N, 2, 2), one strip per row.
+
+    ``rr.LineStrips2D.columns(strips=...)`` converts strip by strip in Python (about a second
+    per 20 000 strips); the Arrow array is built here in one step, with the component's own
+    descriptor and Arrow type (the test reads it back)."""
+    import pyarrow as pa
+    import rerun as rr
+    from rerun._baseclasses import DescribedComponentBatch
+    probe = rr.LineStrips2D.columns(strips=[np.zeros((2, 2))])
+    (desc,) = [c.component_descriptor() for c in probe]
+    typ = rr.components.LineStrip2DBatch([np.zeros((2, 2))]).as_arrow_array().type
+    n = len(strips)
+    points = pa.FixedSizeListArray.from_arrays(
+        pa.array(np.ascontiguousarray(strips, dtype=np.float32).reshape(-1)), type=typ.value_type)
+    array = pa.ListArray.from_arrays(pa.array(np.arange(n + 1, dtype=np.int32) * 2), points,
+                                     type=typ)
+    return DescribedComponentBatch(_ArrowBatch(array), desc).partition()
+
+
+def _log_arm(rec: Any, e: str, phi: np.ndarray, at: list[Any], arm: Any) -> None:
+    """One experiment's arm: the link per row (``phi`` in the rows' order of ``at``) and the
+    target angle (static), both under a static y-up flip."""
+    import rerun as rr
+    rec.send_columns(f"{e}/arm", indexes=[], columns=rr.Transform3D.columns(scale=[FLIP]))
+    ell = arm.length
+    strips = np.zeros((len(phi), 2, 2), dtype=np.float32)
+    strips[:, 1, 0] = ell * np.sin(phi)
+    strips[:, 1, 1] = ell * np.cos(phi)
+    rec.send_columns(f"{e}/arm/link", indexes=[], columns=rr.LineStrips2D.columns(
+        colors=[LINK_COLOR], radii=[0.04 * ell]))
+    rec.send_columns(f"{e}/arm/link", indexes=at, columns=[_strips_column(strips)])
+    if arm.target is not None:
+        end = [ell * np.sin(arm.target), ell * np.cos(arm.target)]
+        rec.send_columns(f"{e}/arm/target", indexes=[], columns=rr.LineStrips2D.columns(
+            strips=[np.array([[0.0, 0.0], end])], colors=[TARGET_COLOR],
+            radii=[0.015 * ell]).partition([1]))
+
+
 @contextlib.contextmanager
 def _no_log_time() -> Iterator[None]:
     """``save(default_blueprint=...)`` logs the blueprint on a stream of its own, which stamps
@@ -211,8 +280,9 @@ def write(path: Path, traj: Trajectories, ctx: JobContext) -> None:
     trials = np.arange(T) if ctx.mode == "all" else np.array([T - 1])
     seeds = [int(s) for s in traj.seeds]
     app = application_id(ctx.grid, ctx.key, ctx.first, ctx.last)
-    from bench.logs import nav
+    from bench.logs import foxglove, nav
     scene = nav.scene_from_json(info, ctx.cell_json)
+    arm = foxglove.arm_scene(info, ctx.cell_json) if scene is None else None
 
     # Rows go in (step, trial) order: the SDK sorts a chunk by its first timeline by name
     # ("step") unless it is sorted already, which would triple the cost of send_columns.
@@ -233,7 +303,7 @@ def write(path: Path, traj: Trajectories, ctx: JobContext) -> None:
                                  send_properties=False)
     try:
         with _no_log_time():
-            rec.save(path, default_blueprint=blueprint(app, seeds, seeds[0], scene))
+            rec.save(path, default_blueprint=blueprint(app, seeds, seeds[0], scene, arm))
         # Properties go through the batcher: a flush after each keeps a fixed order.
         rec.send_recording_name(f"{ctx.grid} {ctx.label} seeds {ctx.first}-{ctx.last}")
         rec.flush()
@@ -276,6 +346,9 @@ def write(path: Path, traj: Trajectories, ctx: JobContext) -> None:
                 series(f"{e}/learning/diag/{name}", value[b], at_trials, name)
             if scene is not None:
                 _log_nav(rec, e, traj.states[b], trials, S, dt_ns, scene)
+            if arm is not None:
+                phi = np.ascontiguousarray(traj.states[b][trials][..., arm.phi].T).reshape(-1)
+                _log_arm(rec, e, phi, at_states, arm)
             if b == B // 2:
                 rec.flush()
                 pause_point("rrd")

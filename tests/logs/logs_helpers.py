@@ -105,9 +105,17 @@ def blueprint_rows(chunks: list) -> dict[str, dict[str, Any]]:
     return out
 
 
+def arm_mcap_messages(experiments: int, logged: int, trials: int, steps: int) -> int:
+    """Messages of an arm job's .mcap: the JSON step and learning messages, one
+    foxglove.FrameTransforms per stored step row and one foxglove.SceneUpdate per experiment."""
+    return experiments * logged * (steps + 1) + experiments * trials + logged * (steps + 1) \
+        + experiments
+
+
 def read_mcap(path: Path) -> dict[str, Any]:
-    """Summary, header, metadata and every message (decoded JSON) via ``mcap.reader``; the
-    messages are read twice: seeking (summary, indexes) and non-seeking (CRC checks)."""
+    """Summary, header, metadata and every message (decoded JSON; the raw bytes of the other
+    channels) via ``mcap.reader``; the messages are read twice: seeking (summary, indexes) and
+    non-seeking (CRC checks)."""
     from mcap.reader import NonSeekingReader, make_reader
     with open(path, "rb") as fh:
         reader = make_reader(fh, validate_crcs=True)
@@ -115,7 +123,8 @@ def read_mcap(path: Path) -> dict[str, Any]:
         header = reader.get_header()
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         messages = [(channel.topic, schema.name, msg.log_time, msg.publish_time, msg.sequence,
-                     json.loads(msg.data)) for schema, channel, msg in reader.iter_messages()]
+                     json.loads(msg.data) if channel.message_encoding == "json" else msg.data)
+                    for schema, channel, msg in reader.iter_messages()]
     with open(path, "rb") as fh:
         streamed = [(c.topic, m.log_time, m.data) for _, c, m in
                     NonSeekingReader(fh, validate_crcs=True).iter_messages()]

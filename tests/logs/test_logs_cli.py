@@ -6,7 +6,15 @@ import shlex
 from pathlib import Path
 
 import numpy as np
-from logs_helpers import blueprint_rows, log_files, parquet, read_mcap, read_rrd, rewardlab
+from logs_helpers import (
+    arm_mcap_messages,
+    blueprint_rows,
+    log_files,
+    parquet,
+    read_mcap,
+    read_rrd,
+    rewardlab,
+)
 
 from bench import store
 from bench.logs import rerun_log
@@ -20,7 +28,7 @@ def test_log_final_keeps_the_final_trial_and_every_learning_curve(tmp_path):
     T, S = 3, 50
     for path in log_files(out, "mcap"):
         m = read_mcap(path)
-        assert m["summary"].statistics.message_count == 2 * (S + 1) + 2 * T
+        assert m["summary"].statistics.message_count == arm_mcap_messages(2, 1, T, S)
         steps = [d for _, s, *_, d in m["messages"] if s == "rewardlab.Step"]
         assert {d["trial"] for d in steps} == {T - 1}
         assert m["metadata"]["rewardlab"]["log"] == "final"
@@ -68,6 +76,7 @@ def test_view_one_experiment_selects_it_with_a_blueprint(smoke):
     origins = {r["ViewBlueprint:space_origin"][0] for r in rows.values()
                if "ViewBlueprint:space_origin" in r}
     e = rerun_log.exp_path(3)
+    # bench/logs/view.py does not pass the arm to rerun_log.blueprint (yet): no arm view here
     assert origins == {f"{e}/state", f"{e}/action", e, "/exp"}
     # the whole grid: one recording (and blueprint) per cell
     cmd = printed_command(rewardlab("view", str(smoke / "smoke"), "--experiment", "3"))

@@ -24,8 +24,9 @@ def test_same_run_twice_gives_identical_logs(smoke, tmp_path):
         other = log_files(again, ext)
         assert [p.relative_to(smoke) for p in ref] == [p.relative_to(again) for p in other]
         assert ref
-    for a in log_files(smoke, "mcap"):
+    for a in log_files(smoke, "mcap") + log_files(smoke, "foxglove-layout.json"):
         assert (again / a.relative_to(smoke)).read_bytes() == a.read_bytes(), a.name
+    assert log_files(smoke, "foxglove-layout.json")
     for a in log_files(smoke, "rrd"):
         res = rerun_cli("rrd", "compare", str(a), str(again / a.relative_to(smoke)))
         assert res.returncode == 0, res.stderr[-3000:]

@@ -8,7 +8,7 @@ import sys
 import time
 
 import pytest
-from logs_helpers import ROOT, env, log_files, read_mcap, rerun_cli, rewardlab
+from logs_helpers import ROOT, arm_mcap_messages, env, log_files, read_mcap, rerun_cli, rewardlab
 
 from bench.logs import PAUSE_ENV
 
@@ -53,7 +53,7 @@ def test_kill_while_writing_a_log_then_rerun(tmp_path, reference, fmt):
         assert got == [p.relative_to(reference) for p in log_files(reference, ext)]
     for p in log_files(out, "mcap"):
         m = read_mcap(p)
-        assert m["summary"].statistics.message_count == 2 * 3 * 51 + 2 * 3
+        assert m["summary"].statistics.message_count == arm_mcap_messages(2, 3, 3, 50)
         assert p.read_bytes() == (reference / p.relative_to(out)).read_bytes()
     files = log_files(out, "rrd")
     verify = rerun_cli("rrd", "verify", *map(str, files))

@@ -61,7 +61,7 @@ def read_ros(path):
 
 
 def test_mcap_poses_and_goals_are_the_parquet_states(nav_run):
-    files = sorted((nav_run / "logs").glob("*.mcap"))
+    files = sorted(p for p in (nav_run / "logs").glob("*.mcap") if ".ros2." not in p.name)
     assert [s for p in files for s in seed_range(p)] == [0, 1, 2]
     for path in files:
         summary, msgs, meta = read_ros(path)
@@ -113,7 +113,7 @@ def test_mcap_poses_and_goals_are_the_parquet_states(nav_run):
 
 def test_mcap_is_read_by_rerun_too(nav_run):
     from rerun.chunk import McapReader
-    for path in sorted((nav_run / "logs").glob("*.mcap")):
+    for path in sorted(p for p in (nav_run / "logs").glob("*.mcap") if ".ros2." not in p.name):
         info = McapReader(path, timeline_type="duration_ns").info()
         counts = {c.topic: c.message_count for c in info.channels}
         for s in seed_range(path):

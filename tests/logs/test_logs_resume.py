@@ -6,7 +6,7 @@ from __future__ import annotations
 import shutil
 
 import pytest
-from logs_helpers import log_files, read_mcap, rerun_cli, rewardlab, seed_range
+from logs_helpers import arm_mcap_messages, log_files, read_mcap, rerun_cli, rewardlab, seed_range
 
 from bench import store
 
@@ -43,7 +43,8 @@ def test_a_recomputed_seed_rewrites_the_file_that_held_it(results):
     key = store.read_index(results, "smoke")[2]["key"]
     cell = results / "smoke" / key
     before = {p.name: p.read_bytes() for p in (cell / "logs").iterdir()}
-    assert sorted(before) == ["seeds-000000-000003.mcap", "seeds-000000-000003.rrd"]
+    assert sorted(before) == ["seeds-000000-000003.foxglove-layout.json",
+                              "seeds-000000-000003.mcap", "seeds-000000-000003.rrd"]
     for p in store.seed_paths(cell, 1):
         p.unlink()
     res = run(results, "--workers", "2", "--experiments", "4")
@@ -91,7 +92,7 @@ def test_overlapping_or_foreign_files_are_replaced(results):
     assert (logs / "notes.txt").read_text() == "kept"
     coverage_is_exact(results)
     m = read_mcap(logs / "seeds-000000-000003.mcap")
-    assert m["summary"].statistics.message_count == 4 * 3 * 51 + 4 * 3
+    assert m["summary"].statistics.message_count == arm_mcap_messages(4, 3, 3, 50)
 
 
 def test_no_rerun_and_no_mcap_write_one_format(tmp_path):

@@ -121,9 +121,12 @@ def test_default_blueprint_shows_the_first_experiment_and_all_learning_curves(sm
     views = {r["ViewBlueprint:display_name"][0]: (path_, r) for path_, r in rows.items()
              if "ViewBlueprint:class_identifier" in r}
     e = rerun_log.exp_path(seeds[0])
-    assert {r["ViewBlueprint:class_identifier"][0] for _, r in views.values()} == {"TimeSeries"}
+    kinds = {name: r["ViewBlueprint:class_identifier"][0] for name, (_, r) in views.items()}
+    assert kinds.pop(f"experiment {seeds[0]}: arm") == "2D"  # the picture of the arm
+    assert set(kinds.values()) == {"TimeSeries"}
     origins = {name: r["ViewBlueprint:space_origin"][0] for name, (_, r) in views.items()}
-    assert origins == {f"experiment {seeds[0]}: state": f"{e}/state",
+    assert origins == {f"experiment {seeds[0]}: arm": f"{e}/arm",
+                       f"experiment {seeds[0]}: state": f"{e}/state",
                        f"experiment {seeds[0]}: action": f"{e}/action",
                        f"experiment {seeds[0]}: reward": e,
                        f"learning curves: return per trial, experiments {seeds[0]}-{seeds[-1]}":
@@ -146,14 +149,20 @@ def test_mcap_holds_every_sample_equal_to_parquet(smoke):
             m = read_mcap(path)
             stats = m["summary"].statistics
             n_step, n_trial = len(seeds) * T * (S + 1), len(seeds) * T
-            assert stats.message_count == len(m["messages"]) == n_step + n_trial
+            n_foxglove = T * (S + 1) + len(seeds)  # transforms per row, one scene per exp.
+            assert stats.message_count == len(m["messages"]) == n_step + n_trial + n_foxglove
             assert len(m["streamed"]) == stats.message_count
             assert stats.chunk_count >= 1
             assert {c.compression for c in m["summary"].chunk_indexes} == {"zstd"}
-            assert {s.encoding for s in m["summary"].schemas.values()} == {"jsonschema"}
-            assert {c.message_encoding for c in m["summary"].channels.values()} == {"json"}
+            assert {s.encoding for s in m["summary"].schemas.values()} == {"jsonschema",
+                                                                          "protobuf"}
+            json_topics = [f"/exp/{s:03d}/step" for s in seeds] + \
+                [f"/exp/{s:03d}/learning" for s in seeds]
+            fox_topics = ["/arm/transforms"] + [f"/exp/{s:03d}/arm" for s in seeds]
             assert sorted(c.topic for c in m["summary"].channels.values()) == sorted(
-                [f"/exp/{s:03d}/step" for s in seeds] + [f"/exp/{s:03d}/learning" for s in seeds])
+                json_topics + fox_topics)
+            for c in m["summary"].channels.values():
+                assert c.message_encoding == ("json" if c.topic in json_topics else "protobuf")
             times = [msg[2] for msg in m["messages"]]
             assert times == sorted(times) == [t for _, t, _ in m["streamed"]]
             meta = m["metadata"]["rewardlab"]
@@ -201,8 +210,11 @@ def test_mcap_holds_every_sample_equal_to_parquet(smoke):
 def test_mcap_schemas_describe_the_messages(smoke):
     path = log_files(smoke, "mcap")[0]
     m = read_mcap(path)
-    schemas = {s.name: json.loads(s.data) for s in m["summary"].schemas.values()}
+    schemas = {s.name: json.loads(s.data) for s in m["summary"].schemas.values()
+               if s.encoding == "jsonschema"}
     assert set(schemas) == {"rewardlab.Step", "rewardlab.Trial"}
+    assert {s.name for s in m["summary"].schemas.values() if s.encoding == "protobuf"} == {
+        "foxglove.FrameTransforms", "foxglove.SceneUpdate"}
     step = schemas["rewardlab.Step"]
     msg = next(d for _, s, *_, d in m["messages"] if s == "rewardlab.Step")
     assert set(step["properties"]) == set(msg)
@@ -230,12 +242,14 @@ def test_mcap_is_read_by_a_second_implementation(smoke):
         seeds = seed_range(path)
         info = McapReader(path, timeline_type="duration_ns").info()
         assert info.summary_source == "embedded" and info.statistics_present
-        assert info.message_count == len(seeds) * T * (S + 2)
-        assert info.metadata_count == 1 and info.schema_count == 2
+        assert info.message_count == len(seeds) * T * (S + 2) + T * (S + 1) + len(seeds)
+        assert info.metadata_count == 1 and info.schema_count == 4
         assert not info.chunks.has_overlapping_time_ranges
         counts = {c.topic: c.message_count for c in info.channels}
         assert counts == {**{f"/exp/{s:03d}/step": T * (S + 1) for s in seeds},
-                          **{f"/exp/{s:03d}/learning": T for s in seeds}}
+                          **{f"/exp/{s:03d}/learning": T for s in seeds},
+                          "/arm/transforms": T * (S + 1),
+                          **{f"/exp/{s:03d}/arm": 1 for s in seeds}}
         step = next(c for c in info.channels if c.topic.endswith("/step"))
         low, high = step.frequency_hz
         assert 50 <= low <= high <= 51  # dt = 0.02 s: a trial plays back in real time
