@@ -16,8 +16,8 @@ The target is either
 - an object with ``predict``: Stable-Baselines3's ``predict(obs, deterministic=True)`` returning
   ``(actions, state)``, or any ``predict(obs)`` returning the actions.
 
-Actions may be of any float dtype (SB3 returns float32): they are converted to float64, and the
-runner clips them to the plant's action bounds as it does for every learner.
+Actions may be of any float dtype (SB3 returns float32): they are converted to float64 and
+clipped to the plant's action bounds (the learner contract; the runner clips the same way).
 
 Batch invariance (row i of the actions may depend on row i of the observations only, so that
 any grouping of seeds into jobs gives bit-identical results): by default the policy is called
@@ -138,6 +138,7 @@ class Policy:
         self.config = config
         self._run = _call(load_target(config.policy), config.deterministic)
         self._m = action_spec.size
+        self._low, self._high = action_spec.low_array, action_spec.high_array
 
     def reset_trial(self, trial: int, explore: bool) -> None:
         pass
@@ -158,8 +159,11 @@ class Policy:
 
     def act(self, x: np.ndarray, explore: bool) -> np.ndarray:
         if self.config.batched or x.shape[0] == 0:
-            return self._actions(x.copy(), x.shape[0])
-        return np.concatenate([self._actions(x[i:i + 1].copy(), 1) for i in range(x.shape[0])])
+            u = self._actions(x.copy(), x.shape[0])
+        else:
+            u = np.concatenate([self._actions(x[i:i + 1].copy(), 1) for i in range(x.shape[0])])
+        # within the bounds, as the learner contract asks (the runner's clip is then a no-op)
+        return np.clip(u, self._low, self._high)
 
     def update(self, transition: Transition) -> dict[str, np.ndarray]:
         return {}

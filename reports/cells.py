@@ -240,6 +240,7 @@ def learning_curves(cells: list[CellSummary], path: Path) -> str:
         ax.plot(t, mean, color=f"C{i % 10}", lw=1.5, marker="o" if len(t) < 12 else None,
                 ms=3, label=cell.label)
     ax.set_xlabel("trial")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_ylabel("return (sum of rewards per trial)")
     ax.set_title("learning curves: mean over experiments, 95 % bootstrap band")
     ax.legend(fontsize=7, loc="best")
