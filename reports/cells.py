@@ -253,8 +253,16 @@ def _plane(ax: Any, cell: CellSummary, ok: np.ndarray) -> None:
     """The final trial in the plane of the first two state columns (the arm's phase portrait,
     the unicycle's path seen from above), every experiment, start dots, the target cross."""
     names, units = cell.info["state_names"], cell.info["state_units"]
+    wrap = list(cell.info.get("state_wrap", [False, False]))[:2]
     for i, row in enumerate(cell.final_states[ok]):
-        ax.plot(row[:, 0], row[:, 1], lw=0.8, color=f"C{i % 10}", alpha=0.8)
+        # a wrapped angle jumps by 2π at ±π: break the line there instead of crossing the plot
+        jump = np.zeros(len(row) - 1, dtype=bool)
+        for j in (0, 1):
+            if j < len(wrap) and wrap[j]:
+                jump |= np.abs(np.diff(row[:, j])) > np.pi
+        cut = np.flatnonzero(jump) + 1
+        ax.plot(np.insert(row[:, 0], cut, np.nan), np.insert(row[:, 1], cut, np.nan), lw=0.8,
+                color=f"C{i % 10}", alpha=0.8)
         ax.plot(row[:1, 0], row[:1, 1], "o", ms=3, color=f"C{i % 10}")
     target = _target(cell)
     if target is not None:
