@@ -50,7 +50,7 @@ def blueprint_file(rrd: Path, experiment: int) -> Path:
     """A ``.rbl`` that selects ``experiment`` in the recording ``rrd`` (same application id)."""
     import json
 
-    from bench.logs import nav, rerun_log
+    from bench.logs import foxglove, nav, rerun_log
     from bench.store import read_cell
     m = NAME_RE.match(rrd.name)
     assert m is not None
@@ -74,7 +74,9 @@ def blueprint_file(rrd: Path, experiment: int) -> Path:
                                "rerun `rewardlab run` on its grid (with the same --out): it "
                                "rewrites it from the stored data")
     scene = nav.scene(info, record)
-    rerun_log.blueprint(app, list(range(first, last + 1)), experiment, scene).save(app, out)
+    arm = foxglove.arm_scene(info, json.dumps(record)) if scene is None else None
+    rerun_log.blueprint(app, list(range(first, last + 1)), experiment, scene,
+                        arm).save(app, out)
     return out
 
 
