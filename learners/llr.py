@@ -114,25 +114,46 @@ def _distances(q, XT, n, W, wrap, dist):
     ``XT (d, N)`` holds the inputs column by column, so that the loops vectorise. The fast
     loop shifts a wrapped difference by 2π once (``_wrap``'s first case); if that is not
     enough anywhere (a query far outside (−π, π]) the distances are recomputed with ``_wrap``.
+    Two inputs with the second not wrapped (actor and critic: (φ, ω)) take one fused pass
+    over the samples; its sum |w_0 a_0| + |w_1 a_1| is the column loop's, term for term, so
+    every distance is the same bit for bit (a distance depends on q and x_i alone).
     """
     d = XT.shape[0]
     far = False
-    for j in range(d):
-        qj = q[j]
-        wj = W[j]
-        xj = XT[j]
-        if wrap[j]:
+    if d == 2 and not wrap[1]:
+        q0 = q[0]
+        q1 = q[1]
+        w0 = W[0]
+        w1 = W[1]
+        x0 = XT[0]
+        x1 = XT[1]
+        if wrap[0]:
             for i in range(n):
-                a = qj - xj[i]
+                a = q0 - x0[i]
                 a = a - TWO_PI if a > np.pi else a
                 a = a + TWO_PI if a <= -np.pi else a
                 far |= (a > np.pi) | (a <= -np.pi)
-                v = abs(wj * a)
-                dist[i] = v if j == 0 else dist[i] + v
+                dist[i] = abs(w0 * a) + abs(w1 * (q1 - x1[i]))
         else:
             for i in range(n):
-                v = abs(wj * (qj - xj[i]))
-                dist[i] = v if j == 0 else dist[i] + v
+                dist[i] = abs(w0 * (q0 - x0[i])) + abs(w1 * (q1 - x1[i]))
+    else:
+        for j in range(d):
+            qj = q[j]
+            wj = W[j]
+            xj = XT[j]
+            if wrap[j]:
+                for i in range(n):
+                    a = qj - xj[i]
+                    a = a - TWO_PI if a > np.pi else a
+                    a = a + TWO_PI if a <= -np.pi else a
+                    far |= (a > np.pi) | (a <= -np.pi)
+                    v = abs(wj * a)
+                    dist[i] = v if j == 0 else dist[i] + v
+            else:
+                for i in range(n):
+                    v = abs(wj * (qj - xj[i]))
+                    dist[i] = v if j == 0 else dist[i] + v
     if far:
         for i in range(n):
             s = 0.0
@@ -149,6 +170,17 @@ _BLOCK = 8
 def _insert_sorted(meas, nb, pos, di, i):
     """Put (di, i) at position ``pos`` or lower of the ascending list meas/nb, after equals."""
     while pos > 0 and meas[pos - 1] > di:
+        meas[pos] = meas[pos - 1]
+        nb[pos] = nb[pos - 1]
+        pos -= 1
+    meas[pos] = di
+    nb[pos] = i
+
+
+@njit(cache=True, inline="always")
+def _insert_lex(meas, nb, pos, di, i):
+    """Put (di, i) at position ``pos`` or lower of the list meas/nb ascending by (value, slot)."""
+    while pos > 0 and (meas[pos - 1] > di or (meas[pos - 1] == di and nb[pos - 1] > i)):
         meas[pos] = meas[pos - 1]
         nb[pos] = nb[pos - 1]
         pos -= 1
@@ -182,34 +214,71 @@ def _smallest(values, n, kk, meas, nb, bound, first, stride):
 
 
 @njit(cache=True)
+def _smallest_strided(values, n, C, kk, meas, nb, bound, cmin):
+    """The kk smallest by (value, index) of the candidates ``values[i] <= bound`` (i < n),
+    visiting block c = {c, c + C, c + 2C, …} only if its minimum ``cmin[c]`` is ≤ bound.
+    The insertion compares (value, index) pairs, so the visiting order does not matter: the
+    result is that of an index-order scan. Returns how many were kept."""
+    cnt = 0
+    thr = np.inf
+    thr_i = n
+    for c in range(C):
+        if not cmin[c] <= bound:
+            continue
+        for i in range(c, n, C):
+            di = values[i]
+            if not di <= bound:
+                continue
+            if cnt < kk:
+                _insert_lex(meas, nb, cnt, di, i)
+                cnt += 1
+                if cnt == kk:
+                    thr = meas[kk - 1]
+                    thr_i = nb[kk - 1]
+            elif di < thr or (di == thr and i < thr_i):
+                _insert_lex(meas, nb, kk - 1, di, i)
+                thr = meas[kk - 1]
+                thr_i = nb[kk - 1]
+    return cnt
+
+
+@njit(cache=True)
 def _select(dist, n, kk, meas, nb, bmin):
     """The kk nearest (query step 3): the kk smallest of dist[:n] by (distance, index) into
     meas[:kk] / nb[:kk], ascending; returns kk (fewer only if distances are NaN).
 
-    A later equal distance never displaces an earlier one, so ties go to the lower index.
-    Prefilter (same result as a full scan, fewer unpredictable branches): take the minima of
-    blocks of 8 and a bound T with at least kk block minima ≤ T (so at least kk distances are
-    ≤ T, and no distance > T can be among the kk nearest), narrowed by bisection until at most
-    1.5·kk blocks qualify; then scan only those blocks, in index order.
+    Ties go to the lower index. Prefilter (same result as a full scan): split the samples
+    into C = ⌈n/8⌉ strided blocks {c, c + C, …, c + 7C} (their minima are one vectorised
+    elementwise pass over 8 contiguous runs), take a bound T with at least kk block minima
+    ≤ T (so at least kk distances are ≤ T, and no distance > T can be among the kk nearest),
+    narrowed by bisection until at most 1.5·kk blocks qualify; then scan only those blocks.
+    ``bmin`` is scratch of at least C entries.
     """
-    nblk = (n + _BLOCK - 1) // _BLOCK
-    if nblk <= 2 * kk:
+    C = (n + _BLOCK - 1) // _BLOCK
+    if C <= 2 * kk:
         return _smallest(dist, n, kk, meas, nb, np.inf, bmin, 1)
-    for blk in range(nblk):
-        base = blk * _BLOCK
-        v = dist[base]
-        for i in range(base + 1, min(n, base + _BLOCK)):
-            w = dist[i]
-            v = w if w < v else v
-        bmin[blk] = v
+    R = n // C                                 # full runs of C samples (7 or 8)
+    for c in range(C):
+        bmin[c] = dist[c]
+    for r in range(1, R):
+        run = dist[r * C:(r + 1) * C]
+        for c in range(C):
+            w = run[c]
+            v = bmin[c]
+            bmin[c] = w if w < v else v
+    base = R * C
+    for c in range(n - base):
+        w = dist[base + c]
+        v = bmin[c]
+        bmin[c] = w if w < v else v
     lo = bmin[0]
     hi = bmin[0]
     for i in range(kk):                      # the largest of kk block minima: a valid bound
         hi = bmin[i] if bmin[i] > hi else hi
-    for i in range(nblk):
+    for i in range(C):
         lo = bmin[i] if bmin[i] < lo else lo
     c = 0
-    for i in range(nblk):
+    for i in range(C):
         c += bmin[i] <= hi
     if c < kk:                               # NaN distances
         return _smallest(dist, n, kk, meas, nb, np.inf, bmin, 1)
@@ -220,14 +289,14 @@ def _select(dist, n, kk, meas, nb, bmin):
         if not (lo < mid and mid < hi):      # no progress (many equal block minima)
             break
         cm = 0
-        for i in range(nblk):
+        for i in range(C):
             cm += bmin[i] <= mid
         if cm >= kk:
             hi = mid
             c = cm
         else:
             lo = mid
-    return _smallest(dist, n, kk, meas, nb, hi, bmin, _BLOCK)
+    return _smallest_strided(dist, n, C, kk, meas, nb, hi, bmin)
 
 
 @njit(cache=True)
@@ -385,18 +454,18 @@ def _scratch_size(N: int, K: int, d: int, m: int) -> int:
 
 
 @njit(cache=True)
-def _query_row(XT, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, nb, fit, meas, work):
+def _query_row(XT, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, nb, fit, meas, sc):
     """Query one memory (inputs XT (d, N), outputs Y (N, m), n samples) at q (d,); returns
     (count, status).
 
     Writes output ``out_y (m,)``, gradient ``out_grad (d, m)``, and for the ``count`` neighbours
-    their slots ``nb``, local-fit values ``fit (K, m)`` and measures ``meas``; ``work`` is
-    scratch.
+    their slots ``nb``, local-fit values ``fit (K, m)`` and measures ``meas``; ``sc`` is the
+    scratch tuple of ``_scratch`` (made once per batch or per row run, not per query).
     """
-    d, N = XT.shape
+    d = XT.shape[0]
     m = Y.shape[1]
     p = d + 1
-    dist, bmin, A, Yk, Aw, Rw, Vw, beta, qloc = _scratch(work, N, K, d, m)
+    dist, bmin, A, Yk, Aw, Rw, Vw, beta, qloc = sc
     for o in range(m):
         out_y[o] = 0.0
         for j in range(d):
@@ -476,32 +545,34 @@ def _query_batch(XT, Y, fill, P, W, wrap, robust, misfit, K,
     """``_query_row`` for every row b and every point s of ``P (S, B, d)``; the outputs are
     stacked the same way (S, B, ...). A row's S queries run back to back, while its memory is
     in cache. Queries never change the memory."""
+    sc = _scratch(work, XT.shape[2], K, XT.shape[1], Y.shape[2])
     for b in range(XT.shape[0]):
         for s in range(P.shape[0]):
             cnt, status = _query_row(XT[b], Y[b], fill[b], P[s, b], W, wrap, robust, misfit, K,
                                      out_y[s, b], out_grad[s, b], out_nb[s, b], out_fit[s, b],
-                                     out_meas[s, b], work)
+                                     out_meas[s, b], sc)
             out_cnt[s, b] = cnt
             out_status[s, b] = status
 
 
 @njit(cache=True)
-def _insert_row(XT, Y, score, trace, fill, b, x, y, misfit, keep, gain,
+def _insert_row(XT, Y, score, trace, n, x, y, misfit, keep, gain,
                 q_y, q_nb, q_cnt, q_fit, q_meas, lanes):
-    """Insert (x, y) into row b (spec "Insert" steps 1–5) given the query at x; returns the slot."""
-    d = XT.shape[1]
-    N = XT.shape[2]
-    m = Y.shape[2]
-    cnt = q_cnt[b]
+    """Insert (x, y) into one memory (XT (d, N), Y (N, m), score, trace (N,), n samples) given
+    the query at x (spec "Insert" steps 1–5); returns (slot, new sample count)."""
+    d = XT.shape[0]
+    N = XT.shape[1]
+    m = Y.shape[1]
+    cnt = q_cnt
     for t in range(cnt):                                  # steps 1–2
-        i = q_nb[b, t]
+        i = q_nb[t]
         for o in range(m):
-            Y[b, i, o] = q_fit[b, t, o]
-        score[b, i] = keep * score[b, i] + gain * q_meas[b, t]
+            Y[i, o] = q_fit[t, o]
+        score[i] = keep * score[i] + gain * q_meas[t]
     if misfit:                                            # step 3
         s = 0.0
         for o in range(m):
-            r = q_y[b, o] - y[o]
+            r = q_y[o] - y[o]
             s += r * r
     elif cnt == 0:
         s = 0.0
@@ -511,21 +582,45 @@ def _insert_row(XT, Y, score, trace, fill, b, x, y, misfit, keep, gain,
     else:
         s = 0.0
         for t in range(cnt):
-            s += q_meas[b, t]
+            s += q_meas[t]
         s = s / cnt
-    n = fill[b]                                           # step 4
-    if n < N:
+    if n < N:                                             # step 4
         slot = n
-        fill[b] = n + 1
+        n = n + 1
     else:
-        slot = _argmin(score[b], N, lanes)
+        slot = _argmin(score, N, lanes)
     for j in range(d):                                    # step 5
-        XT[b, j, slot] = x[j]
+        XT[j, slot] = x[j]
     for o in range(m):
-        Y[b, slot, o] = y[o]
-    score[b, slot] = s
-    trace[b, slot] = 0.0
-    return slot
+        Y[slot, o] = y[o]
+    score[slot] = s
+    trace[slot] = 0.0
+    return slot, n
+
+
+@njit(cache=True)
+def _update_row(XT, Y, score, trace, n, prev, err, x, y, misfit, keep, gain, trace_decay,
+                alpha, low, high, q_y, q_nb, q_cnt, q_fit, q_meas, lanes):
+    """Spec "Update (err, x, y)" steps 1–4 on one memory (n samples, ``prev`` the slot of the
+    last insertion) given the query at x; returns (slot, new sample count)."""
+    m = Y.shape[1]
+    for i in range(n):                                    # step 1
+        trace[i] *= trace_decay
+    for t in range(q_cnt):                                # step 2
+        i = q_nb[t]
+        if i != prev:
+            trace[i] = 1.0
+    slot, n = _insert_row(XT, Y, score, trace, n, x, y, misfit, keep, gain,
+                          q_y, q_nb, q_cnt, q_fit, q_meas, lanes)  # step 3
+    trace[slot] = 1.0
+    for o in range(m):                                    # step 4
+        eo = err[o]
+        lo = low[o]
+        hi = high[o]
+        for i in range(n):
+            v = Y[i, o] + (trace[i] * eo) * alpha
+            Y[i, o] = min(max(v, lo), hi)
+    return slot, n
 
 
 @njit(cache=True)
@@ -537,8 +632,9 @@ def _insert_batch(XT, Y, score, trace, fill, last, x, y, active, misfit, keep, g
         if not active[b]:
             slots[b] = -1
             continue
-        slot = _insert_row(XT, Y, score, trace, fill, b, x[b], y[b], misfit, keep, gain,
-                           q_y, q_nb, q_cnt, q_fit, q_meas, lanes)
+        slot, fill[b] = _insert_row(XT[b], Y[b], score[b], trace[b], fill[b], x[b], y[b],
+                                    misfit, keep, gain, q_y[b], q_nb[b], q_cnt[b], q_fit[b],
+                                    q_meas[b], lanes)
         last[b] = slot
         slots[b] = slot
 
@@ -547,33 +643,16 @@ def _insert_batch(XT, Y, score, trace, fill, last, x, y, active, misfit, keep, g
 def _update_batch(XT, Y, score, trace, fill, last, err, x, y, active, misfit, keep, gain,
                   trace_decay, alpha, low, high, q_y, q_nb, q_cnt, q_fit, q_meas, slots):
     """Spec "Update (err, x, y)" steps 1–4 for every active row, given the query at x."""
-    m = Y.shape[2]
     lanes = np.empty(_BLOCK)
     for b in range(XT.shape[0]):
         if not active[b]:
             slots[b] = -1
             continue
-        n = fill[b]
-        for i in range(n):                                # step 1
-            trace[b, i] *= trace_decay
-        prev = last[b]
-        for t in range(q_cnt[b]):                         # step 2
-            i = q_nb[b, t]
-            if i != prev:
-                trace[b, i] = 1.0
-        slot = _insert_row(XT, Y, score, trace, fill, b, x[b], y[b], misfit, keep, gain,
-                           q_y, q_nb, q_cnt, q_fit, q_meas, lanes)  # step 3
+        slot, fill[b] = _update_row(XT[b], Y[b], score[b], trace[b], fill[b], last[b], err[b],
+                                    x[b], y[b], misfit, keep, gain, trace_decay, alpha, low,
+                                    high, q_y[b], q_nb[b], q_cnt[b], q_fit[b], q_meas[b], lanes)
         last[b] = slot
         slots[b] = slot
-        trace[b, slot] = 1.0
-        n = fill[b]
-        for o in range(m):                                # step 4
-            eo = err[b, o]
-            lo = low[o]
-            hi = high[o]
-            for i in range(n):
-                v = Y[b, i, o] + (trace[b, i] * eo) * alpha
-                Y[b, i, o] = min(max(v, lo), hi)
 
 
 # --------------------------------------------------------------------------------------------
@@ -624,6 +703,9 @@ class LLRQuery:
                  _block: tuple[LLRQueries, int] | None = None) -> None:
         if _block is None:
             _block = (LLRQueries(1, batch, in_dim, out_dim, neighbours), 0)
+            # Be the block's item, so that a query into this buffer marks it (owner and
+            # version) and a later update at the same points can reuse it.
+            _block[0].items[0] = self
         self.block, self.index = _block
         for name in self._FIELDS:
             setattr(self, name, getattr(self.block, name)[self.index])
