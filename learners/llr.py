@@ -125,26 +125,23 @@ def _distances(q, XT, n, W, wrap, dist):
         q1 = q[1]
         w0 = W[0]
         w1 = W[1]
-        x0 = XT[0]
-        x1 = XT[1]
         if wrap[0]:
             for i in range(n):
-                a = q0 - x0[i]
+                a = q0 - XT[0, i]
                 a = a - TWO_PI if a > np.pi else a
                 a = a + TWO_PI if a <= -np.pi else a
                 far |= (a > np.pi) | (a <= -np.pi)
-                dist[i] = abs(w0 * a) + abs(w1 * (q1 - x1[i]))
+                dist[i] = abs(w0 * a) + abs(w1 * (q1 - XT[1, i]))
         else:
             for i in range(n):
-                dist[i] = abs(w0 * (q0 - x0[i])) + abs(w1 * (q1 - x1[i]))
+                dist[i] = abs(w0 * (q0 - XT[0, i])) + abs(w1 * (q1 - XT[1, i]))
     else:
         for j in range(d):
             qj = q[j]
             wj = W[j]
-            xj = XT[j]
             if wrap[j]:
                 for i in range(n):
-                    a = qj - xj[i]
+                    a = qj - XT[j, i]
                     a = a - TWO_PI if a > np.pi else a
                     a = a + TWO_PI if a <= -np.pi else a
                     far |= (a > np.pi) | (a <= -np.pi)
@@ -152,7 +149,7 @@ def _distances(q, XT, n, W, wrap, dist):
                     dist[i] = v if j == 0 else dist[i] + v
             else:
                 for i in range(n):
-                    v = abs(wj * (qj - xj[i]))
+                    v = abs(wj * (qj - XT[j, i]))
                     dist[i] = v if j == 0 else dist[i] + v
     if far:
         for i in range(n):
@@ -170,17 +167,6 @@ _BLOCK = 8
 def _insert_sorted(meas, nb, pos, di, i):
     """Put (di, i) at position ``pos`` or lower of the ascending list meas/nb, after equals."""
     while pos > 0 and meas[pos - 1] > di:
-        meas[pos] = meas[pos - 1]
-        nb[pos] = nb[pos - 1]
-        pos -= 1
-    meas[pos] = di
-    nb[pos] = i
-
-
-@njit(cache=True, inline="always")
-def _insert_lex(meas, nb, pos, di, i):
-    """Put (di, i) at position ``pos`` or lower of the list meas/nb ascending by (value, slot)."""
-    while pos > 0 and (meas[pos - 1] > di or (meas[pos - 1] == di and nb[pos - 1] > i)):
         meas[pos] = meas[pos - 1]
         nb[pos] = nb[pos - 1]
         pos -= 1
@@ -214,36 +200,14 @@ def _smallest(values, n, kk, meas, nb, bound, first, stride):
 
 
 @njit(cache=True)
-def _smallest_strided(values, n, C, kk, meas, nb, bound, cmin):
-    """The kk smallest by (value, index) of the candidates ``values[i] <= bound`` (i < n),
-    visiting block c = {c, c + C, c + 2C, …} only if its minimum ``cmin[c]`` is ≤ bound.
-    The insertion compares (value, index) pairs, so the visiting order does not matter: the
-    result is that of an index-order scan. Returns how many were kept."""
-    cnt = 0
-    thr = np.inf
-    thr_i = n
-    for c in range(C):
-        if not cmin[c] <= bound:
-            continue
-        for i in range(c, n, C):
-            di = values[i]
-            if not di <= bound:
-                continue
-            if cnt < kk:
-                _insert_lex(meas, nb, cnt, di, i)
-                cnt += 1
-                if cnt == kk:
-                    thr = meas[kk - 1]
-                    thr_i = nb[kk - 1]
-            elif di < thr or (di == thr and i < thr_i):
-                _insert_lex(meas, nb, kk - 1, di, i)
-                thr = meas[kk - 1]
-                thr_i = nb[kk - 1]
-    return cnt
+def _select(dist, n, kk, meas, nb, bmin):
+    """``_select_into`` with its own integer scratch."""
+    return _select_into(dist, n, kk, meas, nb, bmin,
+                        np.empty(n + (n + _BLOCK - 1) // _BLOCK + 1, dtype=np.int64))
 
 
 @njit(cache=True)
-def _select(dist, n, kk, meas, nb, bmin):
+def _select_into(dist, n, kk, meas, nb, bmin, iwork):
     """The kk nearest (query step 3): the kk smallest of dist[:n] by (distance, index) into
     meas[:kk] / nb[:kk], ascending; returns kk (fewer only if distances are NaN).
 
@@ -251,8 +215,10 @@ def _select(dist, n, kk, meas, nb, bmin):
     into C = ⌈n/8⌉ strided blocks {c, c + C, …, c + 7C} (their minima are one vectorised
     elementwise pass over 8 contiguous runs), take a bound T with at least kk block minima
     ≤ T (so at least kk distances are ≤ T, and no distance > T can be among the kk nearest),
-    narrowed by bisection until at most 1.5·kk blocks qualify; then scan only those blocks.
-    ``bmin`` is scratch of at least C entries.
+    narrowed by bisection until at most 1.5·kk blocks qualify. The candidates ≤ T of those
+    blocks are gathered without branches, run by run (so in index order), and insertion-
+    selected in that order, as the full scan would. ``bmin``: float scratch of C entries;
+    ``iwork``: integer scratch of C + n entries.
     """
     C = (n + _BLOCK - 1) // _BLOCK
     if C <= 2 * kk:
@@ -261,13 +227,14 @@ def _select(dist, n, kk, meas, nb, bmin):
     for c in range(C):
         bmin[c] = dist[c]
     for r in range(1, R):
-        run = dist[r * C:(r + 1) * C]
+        base = r * C
         for c in range(C):
-            w = run[c]
+            w = dist[base + c]
             v = bmin[c]
             bmin[c] = w if w < v else v
+    rem = n - R * C
     base = R * C
-    for c in range(n - base):
+    for c in range(rem):
         w = dist[base + c]
         v = bmin[c]
         bmin[c] = w if w < v else v
@@ -296,7 +263,35 @@ def _select(dist, n, kk, meas, nb, bmin):
             c = cm
         else:
             lo = mid
-    return _smallest_strided(dist, n, C, kk, meas, nb, hi, bmin)
+    nq = 0                                   # the qualifying blocks, ascending
+    for c in range(C):
+        iwork[nq] = c
+        nq += bmin[c] <= hi
+    nc = 0                                   # their candidates, in index order
+    for r in range(R + 1):
+        base = r * C
+        lim = C if r < R else rem
+        for t in range(nq):
+            c = iwork[t]
+            if c >= lim:
+                break
+            i = base + c
+            iwork[C + nc] = i
+            nc += dist[i] <= hi
+    cnt = 0
+    thr = np.inf
+    for t in range(nc):
+        i = iwork[C + t]
+        di = dist[i]
+        if cnt < kk:
+            _insert_sorted(meas, nb, cnt, di, i)
+            cnt += 1
+            if cnt == kk:
+                thr = meas[kk - 1]
+        elif di < thr:
+            _insert_sorted(meas, nb, kk - 1, di, i)
+            thr = meas[kk - 1]
+    return cnt
 
 
 @njit(cache=True)
@@ -428,9 +423,10 @@ def _lstsq_rows(A, Yk, k, p, m, Aw, Rw, Vw, beta):
 
 
 @njit(cache=True)
-def _scratch(work, N, K, d, m):
-    """Views into the flat float scratch ``work`` (``_scratch_size`` long) of one row's query:
-    distances (N,), block minima, regressors A and Yk, the QR/SVD work arrays, β, q'."""
+def _scratch(work, iwork, N, K, d, m):
+    """The scratch tuple of one row's query: views into the flat float scratch ``work``
+    (``_scratch_size`` long): distances (N,), block minima, regressors A and Yk, the QR/SVD
+    work arrays, β, q'; and the integer scratch ``iwork`` (``_iscratch_size`` long)."""
     p = d + 1
     kk = max(K, p)
     o1 = N
@@ -444,13 +440,27 @@ def _scratch(work, N, K, d, m):
     return (work[:o1], work[o1:o2], work[o2:o3].reshape((kk, p)),
             work[o3:o4].reshape((kk, m)), work[o4:o5].reshape((kk, p)),
             work[o5:o6].reshape((p, p)), work[o6:o7].reshape((p, p)),
-            work[o7:o8].reshape((p, m)), work[o8:o8 + d])
+            work[o7:o8].reshape((p, m)), work[o8:o8 + d], iwork)
 
 
 def _scratch_size(N: int, K: int, d: int, m: int) -> int:
     p = d + 1
     kk = max(K, p)
     return N + (N + _BLOCK - 1) // _BLOCK + 2 * kk * p + kk * m + 2 * p * p + p * m + d
+
+
+def _iscratch_size(N: int) -> int:
+    return N + (N + _BLOCK - 1) // _BLOCK + 1
+
+
+@njit(cache=True)
+def _new_scratch(N, K, d, m):
+    """A fresh scratch tuple (``_scratch`` of zeroed arrays of the sizes above)."""
+    p = d + 1
+    kk = max(K, p)
+    size = N + (N + _BLOCK - 1) // _BLOCK + 2 * kk * p + kk * m + 2 * p * p + p * m + d
+    return _scratch(np.zeros(size), np.zeros(N + (N + _BLOCK - 1) // _BLOCK + 1,
+                                             dtype=np.int64), N, K, d, m)
 
 
 @njit(cache=True)
@@ -465,7 +475,7 @@ def _query_row(XT, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, nb, fit
     d = XT.shape[0]
     m = Y.shape[1]
     p = d + 1
-    dist, bmin, A, Yk, Aw, Rw, Vw, beta, qloc = sc
+    dist, bmin, A, Yk, Aw, Rw, Vw, beta, qloc, iwork = sc
     for o in range(m):
         out_y[o] = 0.0
         for j in range(d):
@@ -475,7 +485,7 @@ def _query_row(XT, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, nb, fit
     # Step 2: weighted L1 distances.
     _distances(q, XT, n, W, wrap, dist)
     # Step 3: the K' nearest by (distance, slot).
-    kk = _select(dist, n, min(n, K), meas, nb, bmin)
+    kk = _select_into(dist, n, min(n, K), meas, nb, bmin, iwork)
     # Step 4: local (centred) regressors.
     for j in range(d):
         qloc[j] = 0.0 if wrap[j] else q[j]
@@ -541,11 +551,11 @@ def _query_row(XT, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, nb, fit
 
 @njit(cache=True)
 def _query_batch(XT, Y, fill, P, W, wrap, robust, misfit, K,
-                 out_y, out_grad, out_nb, out_cnt, out_fit, out_meas, out_status, work):
+                 out_y, out_grad, out_nb, out_cnt, out_fit, out_meas, out_status, work, iwork):
     """``_query_row`` for every row b and every point s of ``P (S, B, d)``; the outputs are
     stacked the same way (S, B, ...). A row's S queries run back to back, while its memory is
     in cache. Queries never change the memory."""
-    sc = _scratch(work, XT.shape[2], K, XT.shape[1], Y.shape[2])
+    sc = _scratch(work, iwork, XT.shape[2], K, XT.shape[1], Y.shape[2])
     for b in range(XT.shape[0]):
         for s in range(P.shape[0]):
             cnt, status = _query_row(XT[b], Y[b], fill[b], P[s, b], W, wrap, robust, misfit, K,
@@ -786,6 +796,7 @@ class LLR:
         self._gain = 1.0 - float(spec.score_decay)
         # Scratch shared by the rows of one call (each row overwrites what it reads).
         self._work = np.zeros(_scratch_size(N, K, d, m))
+        self._iwork = np.zeros(_iscratch_size(N), dtype=np.int64)
         self._all = np.ones(B, dtype=np.bool_)
         self._own_query = LLRQuery(B, d, m, K)
         self.version = 0
@@ -813,7 +824,7 @@ class LLR:
         _query_batch(self.XT, self.Y, self.fill, out.points, self._W, self._wrap, self._robust,
                      self._misfit, self.spec.neighbours, out.output, out.gradient,
                      out.neighbours, out.count, out.fitted, out.measure, out.status,
-                     self._work)
+                     self._work, self._iwork)
         for item in out.items:
             item.owner = self
             item.version = self.version

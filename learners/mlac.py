@@ -114,6 +114,12 @@ class Mlac(ActorCritic):
     def _approximators(self) -> list[LLR]:
         return [self.actor, self.critic, self.model]
 
+    def diagnostic_names(self) -> tuple[str, ...]:
+        names = ("td_error", "value", "model_error")
+        if self.m == 1:
+            return names + ("actor_gradient",)
+        return names + tuple(f"actor_gradient_{name}" for name in self.action_spec.names)
+
     def update(self, transition: Transition) -> dict[str, np.ndarray]:
         """Spec "One MLAC step", steps 3–9 (see the module docstring)."""
         x, u, r, xn, active = self._begin(transition)
@@ -154,3 +160,6 @@ class Mlac(ActorCritic):
             for j, name in enumerate(self.action_spec.names):
                 out[f"actor_gradient_{name}"] = g[:, j].copy()
         return out
+
+
+Mlac._fused_base = Mlac

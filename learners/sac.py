@@ -125,6 +125,22 @@ class GaussianStream:
         self._pos += 1
         return z
 
+    def take(self, count: int) -> np.ndarray:
+        """The next ``count`` draws at once, (B, count, width): ``out[:, k]`` is what the k-th
+        of ``count`` calls of :meth:`draw` would return (same blocks, same buffer position)."""
+        out = np.empty((len(self._rngs), count, self._width))
+        done = 0
+        while done < count:
+            if self._pos == self._block:
+                for i, rng in enumerate(self._rngs):
+                    self._buf[i] = rng.standard_normal((self._block, self._width))
+                self._pos = 0
+            n = min(self._block - self._pos, count - done)
+            out[:, done:done + n] = self._buf[:, self._pos:self._pos + n]
+            self._pos += n
+            done += n
+        return out
+
 
 def row_norm(e: np.ndarray) -> np.ndarray:
     """‖e_b‖₂ of every row of e (B, n), column by column (elementwise only: batch-invariant)."""
@@ -139,6 +155,9 @@ class ActorCritic:
 
     Config: ClassVar[type] = SacConfig
     VERSION: ClassVar[str] = "1"
+    _fused_base: ClassVar[type | None] = None
+    """The class whose ``act``/``update`` the compiled loop mirrors (Sac, Mlac); a subclass
+    that overrides one of them gets the Python loop."""
 
     def __init__(self, config: Any, state_spec: ArraySpec, action_spec: ArraySpec,
                  rngs: Sequence[np.random.Generator],
@@ -204,6 +223,27 @@ class ActorCritic:
     def update(self, transition: Transition) -> dict[str, np.ndarray]:
         raise NotImplementedError
 
+    def diagnostic_names(self) -> tuple[str, ...]:
+        """The keys of ``update``'s diagnostics, in order."""
+        return ("td_error", "value")
+
+    # -- compiled trial loop (bench.kernels) --------------------------------------------------
+
+    def compiled_trials(self, plant_kernel: Any, reward_kernel: Any) -> Any:
+        """The compiled trial loop (:mod:`learners.fused`) for the arm and a set-point reward,
+        or None: another plant or reward, or a subclass that changes what is computed."""
+        from bench import kernels
+        base = type(self)._fused_base
+        if base is None or not kernels.unchanged(
+                self, base, "act", "update", "reset_trial", "_begin", "_critic_step",
+                "diagnostic_names", "_approximators"):
+            return None
+        if (plant_kernel.kind != "arm" or reward_kernel.kind != "setpoint"
+                or self.n != 2 or self.m != 1):
+            return None
+        from learners.fused import ArmActorCriticTrials
+        return ArmActorCriticTrials(self, plant_kernel, reward_kernel)
+
     # -- shared steps -----------------------------------------------------------------------
 
     _critic_points = 2
@@ -253,3 +293,6 @@ class Sac(ActorCritic):
         if transition.explore:
             self.actor.update(delta[:, None] * self._du, x, u, active, query=self._actor_q)
         return {"td_error": delta, "value": v_prev}
+
+
+Sac._fused_base = Sac

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from bench import kernels
 from bench.errors import ConfigError
 from bench.types import ArraySpec
 
@@ -99,24 +100,39 @@ class Arm:
                   self.dt / self.config.substeps, self.config.substeps)
         return out
 
+    def compiled_kernel(self) -> kernels.Kernel | None:
+        """The compiled step of the fast trial loops (``bench.kernels``): ``_rk4_row`` with the
+        arguments ``step`` passes, or None if a subclass changes ``step``."""
+        if not kernels.unchanged(self, Arm, "step"):
+            return None
+        c = self.config
+        return kernels.Kernel("arm", np.array([self._a_grav, self._a_damp, self._a_in, c.u_max,
+                                               self.dt / c.substeps, float(c.substeps)]))
+
+
+@numba.njit(cache=True, inline="always")
+def _rk4_row(phi, omega, u, a_grav, a_damp, a_in, u_max, h, substeps):  # pragma: no cover - jit
+    """One sample of one row: saturate u, RK4 with ``substeps`` sub-steps, wrap φ; returns
+    (φ', ω'). The plant's step and the compiled trial loops (learners/fused.py) both call it,
+    so they compute the same numbers."""
+    v = min(max(u, -u_max), u_max)
+    for _ in range(substeps):
+        k1p = omega
+        k1w = a_grav * np.sin(phi) - a_damp * omega + a_in * v
+        k2p = omega + 0.5 * h * k1w
+        k2w = a_grav * np.sin(phi + 0.5 * h * k1p) - a_damp * k2p + a_in * v
+        k3p = omega + 0.5 * h * k2w
+        k3w = a_grav * np.sin(phi + 0.5 * h * k2p) - a_damp * k3p + a_in * v
+        k4p = omega + h * k3w
+        k4w = a_grav * np.sin(phi + h * k3p) - a_damp * k4p + a_in * v
+        phi = phi + (h / 6.0) * (k1p + 2.0 * k2p + 2.0 * k3p + k4p)
+        omega = omega + (h / 6.0) * (k1w + 2.0 * k2w + 2.0 * k3w + k4w)
+    return np.pi - np.mod(np.pi - phi, 2.0 * np.pi), omega  # wrap to (-pi, pi]
+
 
 @numba.njit(cache=True)
 def _rk4_rows(x, u, out, a_grav, a_damp, a_in, u_max, h, substeps):  # pragma: no cover - jit
     # Scalar code per row: a row's result cannot depend on the batch (no SIMD tails).
     for i in range(x.shape[0]):
-        v = min(max(u[i, 0], -u_max), u_max)
-        phi = x[i, 0]
-        omega = x[i, 1]
-        for _ in range(substeps):
-            k1p = omega
-            k1w = a_grav * np.sin(phi) - a_damp * omega + a_in * v
-            k2p = omega + 0.5 * h * k1w
-            k2w = a_grav * np.sin(phi + 0.5 * h * k1p) - a_damp * k2p + a_in * v
-            k3p = omega + 0.5 * h * k2w
-            k3w = a_grav * np.sin(phi + 0.5 * h * k2p) - a_damp * k3p + a_in * v
-            k4p = omega + h * k3w
-            k4w = a_grav * np.sin(phi + h * k3p) - a_damp * k4p + a_in * v
-            phi = phi + (h / 6.0) * (k1p + 2.0 * k2p + 2.0 * k3p + k4p)
-            omega = omega + (h / 6.0) * (k1w + 2.0 * k2w + 2.0 * k3w + k4w)
-        out[i, 0] = np.pi - np.mod(np.pi - phi, 2.0 * np.pi)  # wrap to (-pi, pi]
-        out[i, 1] = omega
+        out[i, 0], out[i, 1] = _rk4_row(x[i, 0], x[i, 1], u[i, 0], a_grav, a_damp, a_in, u_max,
+                                        h, substeps)

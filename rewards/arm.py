@@ -16,10 +16,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+import numba
 import numpy as np
 
+from bench import kernels
 from bench.errors import ConfigError
 from bench.types import ArraySpec, wrap_angle
+
+SHAPES = {"quadratic": 0, "absolute": 1, "sqrt": 2}
+"""Kernel codes of the shapes (``_setpoint_row``)."""
 
 
 @dataclass(frozen=True)
@@ -90,6 +95,24 @@ class _SetPoint:
         """∂ρ/∂u = −2 P u (zero when P = 0)."""
         return -2.0 * self._p * u
 
+    def compiled_kernel(self) -> kernels.Kernel | None:
+        """``_setpoint_row``'s parameters (``bench.kernels``), or None where it would not give
+        the same numbers: a subclass that changes a formula, or more than two state or one
+        action columns (numpy's row sums of three or more terms start from 0 and may add in
+        another order than a plain loop)."""
+        if type(self).name not in SHAPES or not kernels.unchanged(
+                self, _SetPoint, "error", "components", "__call__", "action_gradient") \
+                or type(self).shape is not _SHAPE_METHODS[type(self).name]:
+            return None
+        n, m = self._q.size, self._p.size
+        if n > 2 or m > 1:
+            return None
+        params = np.concatenate((self._target, self._q, self._p))
+        flags = np.array([SHAPES[type(self).name], int(self._use_next), int(self._p.any()),
+                          *self._wrap.astype(np.int64)], dtype=np.int64)
+        return kernels.Kernel("setpoint", params, flags,
+                              components=(*self.state_names, "action"))
+
 
 class Quadratic(_SetPoint):
     """ρ = −(x^d − x)^T Q (x^d − x) − u^T P u, Eq. (3)."""
@@ -116,3 +139,57 @@ class SquareRoot(_SetPoint):
 
     def shape(self, e: np.ndarray) -> np.ndarray:
         return np.sqrt(np.abs(e))
+
+
+_SHAPE_METHODS = {"quadratic": Quadratic.shape, "absolute": Absolute.shape,
+                  "sqrt": SquareRoot.shape}
+
+
+@numba.njit(cache=True, inline="always")
+def _wrap(a):  # pragma: no cover - jit
+    """``bench.types.wrap_angle`` of one value (numba's np.mod is numpy's remainder)."""
+    return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+
+
+@numba.njit(cache=True, inline="always")
+def _setpoint_row(params, flags, x, u, x_next, parts):  # pragma: no cover - jit
+    """One row of ``_SetPoint.__call__`` and ``components`` with the kernel's parameters
+    (target, q, p; flags: shape, state, P ≠ 0, wrap per state): writes the components
+    (−q_i·shape(e_i) per state, then −Σ p u²) into ``parts`` and returns the reward, by the
+    numpy code's operations in its order: r = −(q_0 s_0 + q_1 s_1) [− p u u]."""
+    n = x.shape[0]
+    m = u.shape[0]
+    shape = flags[0]
+    use_next = flags[1] != 0
+    any_p = flags[2] != 0
+    total = 0.0
+    for i in range(n):
+        e = params[i] - (x_next[i] if use_next else x[i])
+        if flags[3 + i] != 0:
+            e = _wrap(e)
+        if shape == 0:
+            s = e * e
+        elif shape == 1:
+            s = np.abs(e)
+        else:
+            s = np.sqrt(np.abs(e))
+        q = params[n + i]
+        parts[i] = (-q) * s
+        total = q * s if i == 0 else total + q * s
+    r = -total
+    act = 0.0
+    for j in range(m):
+        p = params[2 * n + j]
+        t = p * u[j] * u[j]
+        act = t if j == 0 else act + t
+    parts[n] = -act
+    if any_p:
+        r = r - act
+    return r
+
+
+@numba.njit(cache=True, inline="always")
+def _setpoint_action_gradient(params, n, u, out):  # pragma: no cover - jit
+    """``_SetPoint.action_gradient`` of one row: ∂ρ/∂u_j = (−2 p_j) u_j."""
+    for j in range(u.shape[0]):
+        out[j] = (-2.0 * params[2 * n + j]) * u[j]
