@@ -27,7 +27,7 @@ import numpy as np
 from numba import njit
 
 from bench import kernels
-from learners.llr import _new_scratch, _query_row, _update_row
+from learners.llr import _new_scratch, _query_row, _requery_row, _update_row
 from plants.arm import _rk4_row
 from rewards.arm import _setpoint_action_gradient, _setpoint_row, _wrap
 
@@ -42,6 +42,27 @@ def _clip(v, lo, hi):  # pragma: no cover - jit
         return v
     w = v if v > lo else lo
     return w if w < hi else hi
+
+
+@njit(cache=True, inline="always")
+def _critic_x(XT, Y, fill, x, W, wrap, robust, misfit, K, y, g, nb, fit, meas, sc, reuse, prev,
+              prev_n, slot, prev_nb, prev_meas):  # pragma: no cover - jit
+    """The critic's query at x_k: ``_requery_row`` from the previous query at x_{k+1} (its
+    neighbours in prev_nb/prev_meas, its distances in ``sc``) if x_k is that point and the
+    memory had a sample then, else ``_query_row``. The same results either way."""
+    same = reuse and prev_n > 0
+    for i in range(x.shape[0]):
+        same &= x[i] == prev[i]
+    if same:
+        for t in range(min(prev_n, K)):
+            nb[t] = prev_nb[t]
+            meas[t] = prev_meas[t]
+        cnt, _st = _requery_row(XT, Y, fill, x, W, wrap, robust, misfit, K, y, g, nb, fit,
+                                meas, sc, prev_n, slot)
+    else:
+        cnt, _st = _query_row(XT, Y, fill, x, W, wrap, robust, misfit, K, y, g, nb, fit, meas,
+                              sc)
+    return cnt
 
 
 def _make_row_loop():
@@ -111,6 +132,13 @@ def _make_row_loop():
         acc = np.zeros(D)
         model_error = 0.0
         e = 0
+        # The critic's query at x_{k+1} (step k) is at the point of its query at x_k of step
+        # k + 1, with one insertion in between: that query brings it up to date
+        # (``_requery_row``) instead of starting afresh. c_prev: the point, c_prev_n: the
+        # fill when it was queried; only for a distance-scored critic.
+        c_prev = np.full(n, np.nan)
+        c_prev_n = -1
+        c_reuse = not cspec[6]
         for t in range(T):
             expl = explore[t]
             if t == 0 or not continuing:
@@ -166,13 +194,18 @@ def _make_row_loop():
                     for j in range(m):
                         for i in range(n):
                             dfdu[j, i] = 0.0 if saturated else qo_g[n + j, i]
-                    # Step 5 (critic at p, x_k, x_{k+1}; its memory is unchanged until step 9).
+                    # Step 5 (critic at x_k, p, x_{k+1}; its memory is unchanged until step 9;
+                    # x_k first: it may reuse the scratch's distances from x_{k+1} of step k).
+                    cx = _critic_x(cXT, cY, cfill, x, cW, cwrap, cspec[5], cspec[6], cK, qx_y,
+                                   qx_g, qx_nb, qx_fit, qx_meas, csc, c_reuse, c_prev,
+                                   c_prev_n, clast, qn_nb, qn_meas)
                     _c, _st = _query_row(cXT, cY, cfill, qo_y, cW, cwrap, cspec[5], cspec[6],
                                          cK, qp_y, qp_g, qp_nb, qp_fit, qp_meas, csc)
-                    cx, _st = _query_row(cXT, cY, cfill, x, cW, cwrap, cspec[5], cspec[6], cK,
-                                         qx_y, qx_g, qx_nb, qx_fit, qx_meas, csc)
                     _c, _st = _query_row(cXT, cY, cfill, xn, cW, cwrap, cspec[5], cspec[6],
                                          cK, qn_y, qn_g, qn_nb, qn_fit, qn_meas, csc)
+                    for i in range(n):
+                        c_prev[i] = xn[i]
+                    c_prev_n = cfill
                     _setpoint_action_gradient(rparams, n, u_pol, ag)
                     for j in range(m):
                         dv = qp_g[0, 0] * dfdu[j, 0]
@@ -199,10 +232,14 @@ def _make_row_loop():
                             aspec[8], aspec[9], aspec[10], alow, ahigh, qa_y, qa_nb, ca,
                             qa_fit, qa_meas, lanes)
                 else:
-                    cx, _st = _query_row(cXT, cY, cfill, x, cW, cwrap, cspec[5], cspec[6], cK,
-                                         qx_y, qx_g, qx_nb, qx_fit, qx_meas, csc)
+                    cx = _critic_x(cXT, cY, cfill, x, cW, cwrap, cspec[5], cspec[6], cK, qx_y,
+                                   qx_g, qx_nb, qx_fit, qx_meas, csc, c_reuse, c_prev,
+                                   c_prev_n, clast, qn_nb, qn_meas)
                     _c, _st = _query_row(cXT, cY, cfill, xn, cW, cwrap, cspec[5], cspec[6],
                                          cK, qn_y, qn_g, qn_nb, qn_fit, qn_meas, csc)
+                    for i in range(n):
+                        c_prev[i] = xn[i]
+                    c_prev_n = cfill
                 # Step 9 (MLAC) / SAC: δ = r + γ V̂(x_{k+1}) − V̂(x_k); critic update.
                 v_prev = qx_y[0]
                 delta = r + gamma * qn_y[0] - v_prev

@@ -486,6 +486,69 @@ def _query_row(XT, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, nb, fit
     _distances(q, XT, n, W, wrap, dist)
     # Step 3: the K' nearest by (distance, slot).
     kk = _select_into(dist, n, min(n, K), meas, nb, bmin, iwork)
+    return _fit_row(XT, Y, kk, q, wrap, robust, misfit, out_y, out_grad, nb, fit, meas, sc)
+
+
+@njit(cache=True, inline="always")
+def _distance_one(q, XT, i, W, wrap):
+    """Sample i's distance to q, as ``_distances`` stores it (its recomputation formula;
+    every path of ``_distances`` gives this value for every sample)."""
+    s = 0.0
+    for j in range(XT.shape[0]):
+        a = q[j] - XT[j, i]
+        s += abs(W[j] * (_wrap(a) if wrap[j] else a))
+    return s
+
+
+@njit(cache=True)
+def _requery_row(XT, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, nb, fit, meas, sc,
+                 prev_n, slot):
+    """``_query_row`` at the point of the previous query on this scratch, after one insertion
+    (into ``slot``; the memory held ``prev_n`` samples then, n now): the same results, with
+    the previous distances (``sc``) and neighbour list (``nb``/``meas`` on entry, a distance-
+    scored memory) brought up to date instead of recomputed.
+
+    Only sample ``slot`` moved, so its distance is recomputed; if it was not among the
+    K' = K nearest, the new nearest are the old ones with (d_slot, slot) merged in by
+    (distance, slot): every other sample still has K' samples before it. Otherwise (or while
+    K' grows, prev_n < K) the neighbours are selected afresh from the distances."""
+    d = XT.shape[0]
+    m = Y.shape[1]
+    dist, bmin = sc[0], sc[1]
+    iwork = sc[9]
+    for o in range(m):
+        out_y[o] = 0.0
+        for j in range(d):
+            out_grad[j, o] = 0.0
+    dist[slot] = _distance_one(q, XT, slot, W, wrap)
+    kk = min(n, K)
+    listed = False
+    if prev_n >= K:
+        for t in range(kk):
+            listed |= nb[t] == slot
+    if prev_n < K or listed:
+        kk = _select_into(dist, n, kk, meas, nb, bmin, iwork)
+    else:
+        ds = dist[slot]
+        if ds < meas[kk - 1] or (ds == meas[kk - 1] and slot < nb[kk - 1]):
+            pos = kk - 1
+            while pos > 0 and (meas[pos - 1] > ds or (meas[pos - 1] == ds and nb[pos - 1] > slot)):
+                meas[pos] = meas[pos - 1]
+                nb[pos] = nb[pos - 1]
+                pos -= 1
+            meas[pos] = ds
+            nb[pos] = slot
+    return _fit_row(XT, Y, kk, q, wrap, robust, misfit, out_y, out_grad, nb, fit, meas, sc)
+
+
+@njit(cache=True)
+def _fit_row(XT, Y, kk, q, wrap, robust, misfit, out_y, out_grad, nb, fit, meas, sc):
+    """Query steps 4–6 given the kk nearest (``nb``, ``meas``); returns (count, status).
+    ``out_y``/``out_grad`` are zero on entry."""
+    d = XT.shape[0]
+    m = Y.shape[1]
+    p = d + 1
+    dist, bmin, A, Yk, Aw, Rw, Vw, beta, qloc, iwork = sc
     # Step 4: local (centred) regressors.
     for j in range(d):
         qloc[j] = 0.0 if wrap[j] else q[j]
