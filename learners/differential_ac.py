@@ -192,6 +192,43 @@ class _ActorCritic:
         self._noise_pos += m
         return eps
 
+    def take_noise(self, count: int) -> np.ndarray:
+        """The next ``count`` draws at once, (B, count, m): ``out[:, k]`` is what the k-th of
+        ``count`` calls of ``_draw`` would return (same refills, same buffer position)."""
+        m = self._a.shape[1]
+        B, width = self._noise.shape
+        out = np.empty((B, count, m))
+        done = 0
+        while done < count:
+            if self._noise_pos + m > width:
+                for i, rng in enumerate(self._rngs):
+                    self._noise[i] = rng.standard_normal(width)
+                self._noise_pos = 0
+            n = min((width - self._noise_pos) // m, count - done)
+            out[:, done:done + n, :] = self._noise[:, self._noise_pos:self._noise_pos + n * m
+                                                   ].reshape(B, n, m)
+            self._noise_pos += n * m
+            done += n
+        return out
+
+    def diagnostic_names(self) -> tuple[str, ...]:
+        """The keys of ``update``'s diagnostics, in order."""
+        return ("td_error", "sigma", "avg_reward") if self.average else ("td_error", "sigma")
+
+    def compiled_trials(self, plant_kernel: Any, reward_kernel: Any) -> Any:
+        """The compiled trial loop (:mod:`learners.fused_nav`) for the unicycle and a
+        navigation reward, or None (another plant or reward, or a subclass that changes
+        what is computed)."""
+        from bench import kernels
+        base = DifferentialAC if self.average else DiscountedAC
+        if not kernels.unchanged(self, base, "act", "update", "reset_trial", "_features",
+                                 "_draw", "diagnostic_names", "take_noise"):
+            return None
+        if plant_kernel.kind != "unicycle" or reward_kernel.kind != "navigation":
+            return None
+        from learners.fused_nav import NavigationTrials
+        return NavigationTrials(self, plant_kernel, reward_kernel)
+
     def act(self, x: np.ndarray, explore: bool) -> np.ndarray:
         idx = self._features(x)
         eps = self._draw() if explore else np.zeros_like(self._a)
@@ -259,101 +296,118 @@ class DiscountedAC(_ActorCritic):
     average = False
 
 
+@numba.njit(cache=True, inline="always")
+def _act_row(idx, th_mu, th_sig, p, center, half, eps, explore, a_out, mu_out, sig_out,
+             tanh_out, sgm_out, u_out):  # pragma: no cover - jit
+    """One row of ``_act_rows``: idx (n,), th_* (m, F), the rest (m,)."""
+    sigma0, smin, smax, learn = p[6], p[7], p[8], p[10] > 0.5
+    n = idx.shape[0]
+    m = th_mu.shape[0]
+    for a in range(m):
+        z = 0.0
+        for k in range(n):
+            z += th_mu[a, idx[k]]
+        t = math.tanh(z)
+        mu = center[a] + half[a] * t
+        if learn:
+            y = 0.0
+            for k in range(n):
+                y += th_sig[a, idx[k]]
+            s = 1.0 / (1.0 + math.exp(-y))
+            sig = smin + (smax - smin) * s
+        else:
+            s = 0.0
+            sig = sigma0
+        act = mu + sig * eps[a] if explore else mu
+        a_out[a] = act
+        mu_out[a] = mu
+        sig_out[a] = sig
+        tanh_out[a] = t
+        sgm_out[a] = s
+        u_out[a] = min(max(act, center[a] - half[a]), center[a] + half[a])
+
+
 @numba.njit(cache=True)
 def _act_rows(idx, th_mu, th_sig, p, center, half, eps, explore, a_out, mu_out, sig_out,
               tanh_out, sgm_out, u_out):  # pragma: no cover - jit
-    sigma0, smin, smax, learn = p[6], p[7], p[8], p[10] > 0.5
-    B, n = idx.shape
-    m = th_mu.shape[1]
-    for i in range(B):
-        for a in range(m):
-            z = 0.0
+    for i in range(idx.shape[0]):
+        _act_row(idx[i], th_mu[i], th_sig[i], p, center, half, eps[i], explore, a_out[i],
+                 mu_out[i], sig_out[i], tanh_out[i], sgm_out[i], u_out[i])
+
+
+@numba.njit(cache=True, inline="always")
+def _update_row(idx, idx1, reward, explore, w, th_mu, th_sig, rbar, z_w, z_mu, z_sig, a_s,
+                mu_s, sig_s, tanh_s, sgm_s, half, p):  # pragma: no cover - jit
+    """One (active) row of ``_update_rows``; ``rbar`` is the row's (1,) view. Returns δ."""
+    alpha_w, alpha_t, alpha_r, gamma = p[0], p[1], p[2], p[3]
+    lam_w, lam_t, smin, smax = p[4], p[5], p[7], p[8]
+    average, learn, traces = p[9] > 0.5, p[10] > 0.5, p[11] > 0.5
+    disc = 1.0 if average else gamma
+    n = idx.shape[0]
+    m = th_mu.shape[0]
+    F = w.shape[0]
+    v = 0.0
+    v1 = 0.0
+    for k in range(n):
+        v += w[idx[k]]
+        v1 += w[idx1[k]]
+    if average:
+        delta = reward - rbar[0] + v1 - v
+        rbar[0] += alpha_r * delta
+    else:
+        delta = reward + gamma * v1 - v
+    # critic: ∇v̂(S) = φ(S)
+    if traces:
+        for f in range(F):
+            z_w[f] *= disc * lam_w
+        for k in range(n):
+            z_w[idx[k]] += 1.0
+        for f in range(F):
+            w[f] += alpha_w * delta * z_w[f]
+    else:
+        for k in range(n):
+            w[idx[k]] += alpha_w * delta
+    if not explore:
+        return delta
+    # actor: ∇ln π(A|S) for the tanh-bounded mean and the sigmoid-bounded σ
+    for a in range(m):
+        sig = sig_s[a]
+        diff = a_s[a] - mu_s[a]
+        g_mu = diff / (sig * sig) * half[a] * (1.0 - tanh_s[a] * tanh_s[a])
+        g_sig = 0.0
+        if learn:
+            s = sgm_s[a]
+            g_sig = (diff * diff / (sig * sig * sig) - 1.0 / sig) * (smax - smin) \
+                * s * (1.0 - s)
+        if traces:
+            for f in range(F):
+                z_mu[a, f] *= disc * lam_t
             for k in range(n):
-                z += th_mu[i, a, idx[i, k]]
-            t = math.tanh(z)
-            mu = center[a] + half[a] * t
+                z_mu[a, idx[k]] += g_mu
+            for f in range(F):
+                th_mu[a, f] += alpha_t * delta * z_mu[a, f]
             if learn:
-                y = 0.0
+                for f in range(F):
+                    z_sig[a, f] *= disc * lam_t
                 for k in range(n):
-                    y += th_sig[i, a, idx[i, k]]
-                s = 1.0 / (1.0 + math.exp(-y))
-                sig = smin + (smax - smin) * s
-            else:
-                s = 0.0
-                sig = sigma0
-            act = mu + sig * eps[i, a] if explore else mu
-            a_out[i, a] = act
-            mu_out[i, a] = mu
-            sig_out[i, a] = sig
-            tanh_out[i, a] = t
-            sgm_out[i, a] = s
-            u_out[i, a] = min(max(act, center[a] - half[a]), center[a] + half[a])
+                    z_sig[a, idx[k]] += g_sig
+                for f in range(F):
+                    th_sig[a, f] += alpha_t * delta * z_sig[a, f]
+        else:
+            for k in range(n):
+                th_mu[a, idx[k]] += alpha_t * delta * g_mu
+                if learn:
+                    th_sig[a, idx[k]] += alpha_t * delta * g_sig
+    return delta
 
 
 @numba.njit(cache=True)
 def _update_rows(idx, idx1, reward, active, explore, w, th_mu, th_sig, rbar, z_w, z_mu, z_sig,
                  a_s, mu_s, sig_s, tanh_s, sgm_s, half, p, delta_out):  # pragma: no cover - jit
-    alpha_w, alpha_t, alpha_r, gamma = p[0], p[1], p[2], p[3]
-    lam_w, lam_t, smin, smax = p[4], p[5], p[7], p[8]
-    average, learn, traces = p[9] > 0.5, p[10] > 0.5, p[11] > 0.5
-    disc = 1.0 if average else gamma
-    B, n = idx.shape
-    m = th_mu.shape[1]
-    F = w.shape[1]
-    for i in range(B):
+    for i in range(idx.shape[0]):
         if not active[i]:
             delta_out[i] = 0.0
             continue
-        v = 0.0
-        v1 = 0.0
-        for k in range(n):
-            v += w[i, idx[i, k]]
-            v1 += w[i, idx1[i, k]]
-        if average:
-            delta = reward[i] - rbar[i] + v1 - v
-            rbar[i] += alpha_r * delta
-        else:
-            delta = reward[i] + gamma * v1 - v
-        delta_out[i] = delta
-        # critic: ∇v̂(S) = φ(S)
-        if traces:
-            for f in range(F):
-                z_w[i, f] *= disc * lam_w
-            for k in range(n):
-                z_w[i, idx[i, k]] += 1.0
-            for f in range(F):
-                w[i, f] += alpha_w * delta * z_w[i, f]
-        else:
-            for k in range(n):
-                w[i, idx[i, k]] += alpha_w * delta
-        if not explore:
-            continue
-        # actor: ∇ln π(A|S) for the tanh-bounded mean and the sigmoid-bounded σ
-        for a in range(m):
-            sig = sig_s[i, a]
-            diff = a_s[i, a] - mu_s[i, a]
-            g_mu = diff / (sig * sig) * half[a] * (1.0 - tanh_s[i, a] * tanh_s[i, a])
-            g_sig = 0.0
-            if learn:
-                s = sgm_s[i, a]
-                g_sig = (diff * diff / (sig * sig * sig) - 1.0 / sig) * (smax - smin) \
-                    * s * (1.0 - s)
-            if traces:
-                for f in range(F):
-                    z_mu[i, a, f] *= disc * lam_t
-                for k in range(n):
-                    z_mu[i, a, idx[i, k]] += g_mu
-                for f in range(F):
-                    th_mu[i, a, f] += alpha_t * delta * z_mu[i, a, f]
-                if learn:
-                    for f in range(F):
-                        z_sig[i, a, f] *= disc * lam_t
-                    for k in range(n):
-                        z_sig[i, a, idx[i, k]] += g_sig
-                    for f in range(F):
-                        th_sig[i, a, f] += alpha_t * delta * z_sig[i, a, f]
-            else:
-                for k in range(n):
-                    th_mu[i, a, idx[i, k]] += alpha_t * delta * g_mu
-                    if learn:
-                        th_sig[i, a, idx[i, k]] += alpha_t * delta * g_sig
+        delta_out[i] = _update_row(idx[i], idx1[i], reward[i], explore, w[i], th_mu[i],
+                                   th_sig[i], rbar[i:i + 1], z_w[i], z_mu[i], z_sig[i],
+                                   a_s[i], mu_s[i], sig_s[i], tanh_s[i], sgm_s[i], half, p)

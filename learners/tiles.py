@@ -89,6 +89,11 @@ class TileCoder:
                    self.strides, self.offsets, self.per_tiling, self.bias, self.n_features, out)
         return out
 
+    def kernel_args(self) -> tuple:
+        """The arguments of ``_tile_row`` after x, before out (for compiled loops)."""
+        return (self.dims, self.low, self.scale, self.wrap, self.tiles, self.bins, self.strides,
+                self.offsets, self.per_tiling, self.bias, self.n_features)
+
     def dense(self, x: np.ndarray) -> np.ndarray:
         """The binary feature vectors (B, n_features) (for tests and small problems)."""
         idx = self.indices(x)
@@ -97,22 +102,31 @@ class TileCoder:
         return out
 
 
+@numba.njit(cache=True, inline="always")
+def _tile_row(x, dims, low, scale, wrap, tiles, bins, strides, offsets, per_tiling, bias,
+              n_features, out):  # pragma: no cover - jit
+    """The active features of one row x (d,) into out (n_active,): ``indices`` of one row
+    (the batched call and the compiled trial loops both use it)."""
+    k = dims.shape[0]
+    n_tilings = offsets.shape[0]
+    for t in range(n_tilings):
+        index = t * per_tiling
+        for j in range(k):
+            s = (x[dims[j]] - low[j]) * scale[j]
+            if wrap[j]:
+                c = int(np.floor(s + offsets[t, j])) % tiles[j]
+            else:
+                s = min(max(s, 0.0), float(tiles[j]))
+                c = min(int(np.floor(s + offsets[t, j])), bins[j] - 1)
+            index += c * strides[j]
+        out[t] = index
+    if bias:
+        out[n_tilings] = n_features - 1
+
+
 @numba.njit(cache=True)
 def _tile_rows(x, dims, low, scale, wrap, tiles, bins, strides, offsets, per_tiling, bias,
                n_features, out):  # pragma: no cover - jit
-    k = dims.shape[0]
-    n_tilings = offsets.shape[0]
     for i in range(x.shape[0]):
-        for t in range(n_tilings):
-            index = t * per_tiling
-            for j in range(k):
-                s = (x[i, dims[j]] - low[j]) * scale[j]
-                if wrap[j]:
-                    c = int(np.floor(s + offsets[t, j])) % tiles[j]
-                else:
-                    s = min(max(s, 0.0), float(tiles[j]))
-                    c = min(int(np.floor(s + offsets[t, j])), bins[j] - 1)
-                index += c * strides[j]
-            out[i, t] = index
-        if bias:
-            out[i, n_tilings] = n_features - 1
+        _tile_row(x[i], dims, low, scale, wrap, tiles, bins, strides, offsets, per_tiling, bias,
+                  n_features, out[i])

@@ -49,6 +49,7 @@ from typing import Literal
 import numba
 import numpy as np
 
+from bench import kernels
 from bench.errors import ConfigError, ContractError
 from bench.types import ArraySpec
 
@@ -248,6 +249,34 @@ class Unicycle:
                       self._sectors, self.config.laser_rays, self.config.laser_max_range)
         return out
 
+    def compiled_kernel(self) -> kernels.Kernel | None:
+        """The compiled step, observation and goal draw of the fast trial loop
+        (``bench.kernels``), or None if a subclass changes one of them.
+
+        The loop calls ``_step_row`` and ``_observe_row`` (as ``step_events`` and ``observe``
+        do) and, on a goal event, :meth:`draw_goal` (Python: the goal comes from the row's own
+        generator exactly as here, and ``math.hypot`` is Python's, not libm's)."""
+        if not kernels.unchanged(self, Unicycle, "step", "step_events", "observe", "_move",
+                                 "_draw_goal", "draw_goal", "initial_state"):
+            return None
+        c = self.config
+        return kernels.Kernel(
+            "unicycle", self._params,
+            np.array([self._sectors, c.laser_rays], dtype=np.int64), events=self.event_names,
+            extra={"obstacles": np.ascontiguousarray(self._obstacles), "half": self._half,
+                   "obstacle_radius": float(c.obstacle_radius),
+                   "laser_max_range": float(c.laser_max_range),
+                   "observation_size": self.observation_spec.size, "plant": self})
+
+    def draw_goal(self, row: int, px: float, py: float) -> tuple[float, float, float]:
+        """Row ``row``'s next goal for a robot at (px, py) and its distance, as
+        ``step_events`` sets them (from ``rngs[row]`` of :meth:`bind_rngs`)."""
+        if self._rngs is None or not 0 <= row < len(self._rngs):
+            raise ContractError("plant unicycle: step_events needs one generator per row",
+                                "call bind_rngs(rngs) with len(rngs) == B first")
+        gx, gy = self._draw_goal(self._rngs[row], px, py)
+        return gx, gy, math.hypot(gx - px, gy - py)
+
     def distance_bearing(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Distance and bearing (robot frame, (−π, π]) to the goal, each (B,)."""
         return distance_bearing(x)
@@ -266,44 +295,50 @@ def _wrap(a):  # pragma: no cover - jit
     return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
 
 
-@numba.njit(cache=True)
-def _step_rows(x, u, out, goal, collision, p, obstacles):  # pragma: no cover - jit
+@numba.njit(cache=True, inline="always")
+def _step_row(x, u, out, p, obstacles):  # pragma: no cover - jit
+    """One row of ``_step_rows``: writes the next state, returns (goal, collision) as 0/1.
+    The plant's step and the compiled trial loop (learners/fused_nav.py) both call it."""
     dt, w_max, v_fixed, v_max, half, coll_d, goal_r, obs_r = p[0], p[1], p[2], p[3], p[4], \
         p[5], p[6], p[7]
     sx, sy, st = p[8], p[9], p[10]
-    two = u.shape[1] == 2
+    two = u.shape[0] == 2
+    w = min(max(u[0], -w_max), w_max)
+    v = min(max(u[1], 0.0), v_max) if two else v_fixed
+    th = x[2]
+    h = 0.5 * w * dt
+    if abs(h) < 1e-4:
+        sinc = 1.0 - h * h / 6.0 + h * h * h * h / 120.0
+    else:
+        sinc = math.sin(h) / h
+    chord = v * dt * sinc
+    nx = x[0] + chord * math.cos(th + h)
+    ny = x[1] + chord * math.sin(th + h)
+    nth = _wrap(th + w * dt)
+    gx, gy, d0 = x[3], x[4], x[5]
+    hit = half - abs(nx) < coll_d or half - abs(ny) < coll_d
+    for k in range(obstacles.shape[0]):
+        if math.hypot(nx - obstacles[k, 0], ny - obstacles[k, 1]) - obs_r < coll_d:
+            hit = True
+    reached = False
+    if hit:
+        nx, ny, nth = sx, sy, st
+        d0 = math.hypot(gx - sx, gy - sy)
+    elif math.hypot(gx - nx, gy - ny) < goal_r:
+        reached = True
+    out[0] = nx
+    out[1] = ny
+    out[2] = nth
+    out[3] = gx
+    out[4] = gy
+    out[5] = d0
+    return (1.0 if reached else 0.0), (1.0 if hit else 0.0)
+
+
+@numba.njit(cache=True)
+def _step_rows(x, u, out, goal, collision, p, obstacles):  # pragma: no cover - jit
     for i in range(x.shape[0]):
-        w = min(max(u[i, 0], -w_max), w_max)
-        v = min(max(u[i, 1], 0.0), v_max) if two else v_fixed
-        th = x[i, 2]
-        h = 0.5 * w * dt
-        if abs(h) < 1e-4:
-            sinc = 1.0 - h * h / 6.0 + h * h * h * h / 120.0
-        else:
-            sinc = math.sin(h) / h
-        chord = v * dt * sinc
-        nx = x[i, 0] + chord * math.cos(th + h)
-        ny = x[i, 1] + chord * math.sin(th + h)
-        nth = _wrap(th + w * dt)
-        gx, gy, d0 = x[i, 3], x[i, 4], x[i, 5]
-        hit = half - abs(nx) < coll_d or half - abs(ny) < coll_d
-        for k in range(obstacles.shape[0]):
-            if math.hypot(nx - obstacles[k, 0], ny - obstacles[k, 1]) - obs_r < coll_d:
-                hit = True
-        reached = False
-        if hit:
-            nx, ny, nth = sx, sy, st
-            d0 = math.hypot(gx - sx, gy - sy)
-        elif math.hypot(gx - nx, gy - ny) < goal_r:
-            reached = True
-        out[i, 0] = nx
-        out[i, 1] = ny
-        out[i, 2] = nth
-        out[i, 3] = gx
-        out[i, 4] = gy
-        out[i, 5] = d0
-        goal[i] = 1.0 if reached else 0.0
-        collision[i] = 1.0 if hit else 0.0
+        goal[i], collision[i] = _step_row(x[i], u[i], out[i], p, obstacles)
 
 
 @numba.njit(cache=True)
@@ -332,21 +367,26 @@ def _ray(px, py, c, s, half, obstacles, obs_r, max_range):  # pragma: no cover -
     return max(best, 0.0)
 
 
+@numba.njit(cache=True, inline="always")
+def _observe_row(x, out, half, obstacles, obs_r, sectors, rays, max_range):  # pragma: no cover
+    """One row of ``_observe_rows`` (the plant's observe and the compiled loop call it)."""
+    per = rays // sectors if sectors > 0 else 1
+    dx = x[3] - x[0]
+    dy = x[4] - x[1]
+    out[0] = math.hypot(dx, dy)
+    out[1] = _wrap(math.atan2(dy, dx) - x[2])
+    for k in range(sectors):
+        out[2 + k] = max_range
+    for r in range(rays if sectors > 0 else 0):
+        # Ray r points at θ + 2π r / rays; sector k spans rays centred on 2π k / sectors.
+        a = x[2] + 2.0 * np.pi * r / rays
+        d = _ray(x[0], x[1], math.cos(a), math.sin(a), half, obstacles, obs_r, max_range)
+        k = ((r + per // 2) // per) % sectors
+        if d < out[2 + k]:
+            out[2 + k] = d
+
+
 @numba.njit(cache=True)
 def _observe_rows(x, out, half, obstacles, obs_r, sectors, rays, max_range):  # pragma: no cover
-    per = rays // sectors if sectors > 0 else 1
     for i in range(x.shape[0]):
-        dx = x[i, 3] - x[i, 0]
-        dy = x[i, 4] - x[i, 1]
-        out[i, 0] = math.hypot(dx, dy)
-        out[i, 1] = _wrap(math.atan2(dy, dx) - x[i, 2])
-        for k in range(sectors):
-            out[i, 2 + k] = max_range
-        for r in range(rays if sectors > 0 else 0):
-            # Ray r points at θ + 2π r / rays; sector k spans rays centred on 2π k / sectors.
-            a = x[i, 2] + 2.0 * np.pi * r / rays
-            d = _ray(x[i, 0], x[i, 1], math.cos(a), math.sin(a), half, obstacles, obs_r,
-                     max_range)
-            k = ((r + per // 2) // per) % sectors
-            if d < out[i, 2 + k]:
-                out[i, 2 + k] = d
+        _observe_row(x[i], out[i], half, obstacles, obs_r, sectors, rays, max_range)

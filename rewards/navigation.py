@@ -42,6 +42,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from bench import kernels
 from bench.errors import ConfigError, ContractError
 from bench.types import ArraySpec
 
@@ -58,13 +59,85 @@ def _distance_bearing(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return d, b
 
 
+@numba.njit(cache=True, inline="always")
+def _distance_bearing_row(x):  # pragma: no cover - jit
+    """Distance and bearing (robot frame, (−π, π]) to the goal of one state row."""
+    dx = x[3] - x[0]
+    dy = x[4] - x[1]
+    return math.hypot(dx, dy), np.pi - np.mod(np.pi - (math.atan2(dy, dx) - x[2]), 2.0 * np.pi)
+
+
 @numba.njit(cache=True)
 def _distance_bearing_rows(x, d, b):  # pragma: no cover - jit
     for i in range(x.shape[0]):
-        dx = x[i, 3] - x[i, 0]
-        dy = x[i, 4] - x[i, 1]
-        d[i] = math.hypot(dx, dy)
-        b[i] = np.pi - np.mod(np.pi - (math.atan2(dy, dx) - x[i, 2]), 2.0 * np.pi)
+        d[i], b[i] = _distance_bearing_row(x[i])
+
+
+SPARSE, SHAPED, ROBOTIS = 0, 1, 2
+"""Kernel codes of the rewards (``_nav_row``)."""
+
+
+@numba.njit(cache=True, inline="always")
+def _clip(v, lo, hi):  # pragma: no cover - jit
+    """numpy's clip of one float: NaN stays NaN, else max(v, lo) then min(·, hi)."""
+    if v != v:
+        return v
+    w = v if v > lo else lo
+    return w if w < hi else hi
+
+
+@numba.njit(cache=True, inline="always")
+def _robotis_row(p, x_next, omega, goal, collision, out):  # pragma: no cover - jit
+    """The ROBOTIS parts of one row (module docstring) into out (heading_distance, goal,
+    collision); p = (scale, goal_reward, collision_reward, yaw_gain, round_yaw,
+    min_goal_distance, omega_max). The numpy formulas' operations in their order; 2^x is
+    libm's exp2 (numpy's SIMD exp2 is another function, see ``Robotis.VERSION``)."""
+    scale, goal_reward, collision_reward, yaw_gain = p[0], p[1], p[2], p[3]
+    round_yaw, min_d, om = p[4] != 0.0, p[5], p[6]
+    d, heading = _distance_bearing_row(x_next)
+    a = 2.0 - 2.0 * _clip(omega, -om, om) / om
+    angle = -np.pi / 4 + heading + (np.pi / 8) * a + np.pi / 2
+    f = 0.25 + np.mod(0.5 * angle, 2 * np.pi) / np.pi
+    frac = f - np.trunc(f) if np.isfinite(f) else (f if f != f else 0.0)  # np.modf(f)[0], f ≥ 0
+    yaw = yaw_gain * (1.0 - 4.0 * np.abs(0.5 - frac))
+    if round_yaw:
+        yaw = np.round(yaw, 2)
+    d0 = np.maximum(x_next[5], min_d)
+    product = yaw * np.exp2(d / d0)
+    event = (goal > 0) or (collision > 0)
+    out[0] = scale * (0.0 if event else product)
+    out[1] = scale * goal_reward * (0.0 if collision > 0 else goal)
+    out[2] = scale * collision_reward * collision
+
+
+@numba.njit(cache=True)
+def _robotis_rows(p, x_next, omega, goal, collision, out):  # pragma: no cover - jit
+    for i in range(x_next.shape[0]):
+        _robotis_row(p, x_next[i], omega[i], goal[i], collision[i], out[:, i])
+
+
+@numba.njit(cache=True, inline="always")
+def _nav_row(kind, p, x, u, x_next, goal, collision, parts):  # pragma: no cover - jit
+    """One row of the reward ``kind`` (SPARSE, SHAPED, ROBOTIS): its parts into ``parts``
+    in ``terms``' order, returns their sum from 0 in that order (``__call__``)."""
+    if kind == ROBOTIS:
+        _robotis_row(p, x_next, u[0], goal, collision, parts)
+        n = 3
+    else:
+        parts[0] = p[0] * goal
+        parts[1] = p[1] * collision
+        n = 2
+        if kind == SHAPED:
+            d1, b1 = _distance_bearing_row(x_next)
+            d0, b0 = _distance_bearing_row(x)
+            phi1 = -p[2] * d1 - p[3] * np.abs(b1) / np.pi
+            phi0 = -p[2] * d0 - p[3] * np.abs(b0) / np.pi
+            parts[2] = p[4] * phi1 - phi0
+            n = 3
+    total = 0.0
+    for i in range(n):
+        total = total + parts[i]
+    return total
 
 
 class _NavReward:
@@ -130,6 +203,26 @@ class _NavReward:
         """Not defined for event rewards: zero (no model-based learner uses them)."""
         return np.zeros_like(u)
 
+    KIND = -1
+    """``_nav_row``'s code of this reward."""
+
+    def kernel_params(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def compiled_kernel(self) -> kernels.Kernel | None:
+        """``_nav_row``'s parameters (``bench.kernels``), or None for a subclass that changes
+        a formula. No components are stored (``components`` is empty)."""
+        base = type(self)._kernel_base
+        if base is None or not kernels.unchanged(self, base, "parts", "terms", "components",
+                                                 "__call__", "_events", "kernel_params",
+                                                 *base._kernel_methods):
+            return None
+        return kernels.Kernel("navigation", self.kernel_params(),
+                              np.array([self.KIND], dtype=np.int64))
+
+    _kernel_base: type | None = None
+    _kernel_methods: tuple[str, ...] = ()
+
 
 @dataclass(frozen=True)
 class SparseConfig:
@@ -144,6 +237,10 @@ class Sparse(_NavReward):
 
     Config = SparseConfig
     name = "sparse"
+    KIND = SPARSE
+
+    def kernel_params(self) -> np.ndarray:
+        return np.array([self.config.goal_reward, self.config.collision_reward])
 
     def parts(self, x, u, x_next, goal, collision):
         c = self.config
@@ -176,6 +273,12 @@ class Shaped(_NavReward):
 
     Config = ShapedConfig
     name = "shaped"
+    KIND = SHAPED
+    _kernel_methods = ("potential",)
+
+    def kernel_params(self) -> np.ndarray:
+        c = self.config
+        return np.array([c.goal_reward, c.collision_reward, c.k_d, c.k_psi, c.gamma])
 
     def potential(self, x: np.ndarray) -> np.ndarray:
         """Φ(s) = −k_d · distance − k_ψ · |bearing| / π, (B,)."""
@@ -211,10 +314,24 @@ class RobotisConfig:
 
 
 class Robotis(_NavReward):
-    """The heading × distance reward of the ROBOTIS TurtleBot3 DQN example (module docstring)."""
+    """The heading × distance reward of the ROBOTIS TurtleBot3 DQN example (module docstring).
+
+    The parts are computed by the compiled ``_robotis_row`` (also in the compiled trial loop):
+    numpy's ``exp2`` is a SIMD function of its own on AVX-512 machines (it differs from libm's
+    in the last bit for about 6 % of arguments, and from one CPU to another), which compiled
+    code cannot reproduce; version 2 uses libm's ``exp2`` everywhere (version 1 used numpy's).
+    """
 
     Config = RobotisConfig
+    VERSION = "2"
     name = "robotis"
+    KIND = ROBOTIS
+    _kernel_methods = ("yaw_reward",)
+
+    def kernel_params(self) -> np.ndarray:
+        c = self.config
+        return np.array([c.scale, c.goal_reward, c.collision_reward, c.yaw_gain,
+                         1.0 if c.round_yaw else 0.0, c.min_goal_distance, self._omega_max])
 
     def yaw_reward(self, heading: np.ndarray, omega: np.ndarray) -> np.ndarray:
         """The original's yaw term for a (continuous) action index a = 2 − 2ω/ω_max."""
@@ -223,14 +340,14 @@ class Robotis(_NavReward):
         return 1.0 - 4.0 * np.abs(0.5 - np.modf(0.25 + np.mod(0.5 * angle, 2 * np.pi) / np.pi)[0])
 
     def parts(self, x, u, x_next, goal, collision):
-        c = self.config
-        d, heading = _distance_bearing(x_next)
-        yaw = c.yaw_gain * self.yaw_reward(heading, u[:, 0])
-        if c.round_yaw:
-            yaw = np.round(yaw, 2)
-        d0 = np.maximum(x_next[:, 5], c.min_goal_distance)
-        product = yaw * np.exp2(d / d0)
-        event = (goal > 0) | (collision > 0)
-        return {"heading_distance": c.scale * np.where(event, 0.0, product),
-                "goal": c.scale * c.goal_reward * np.where(collision > 0, 0.0, goal),
-                "collision": c.scale * c.collision_reward * collision}
+        x_next = np.ascontiguousarray(x_next, dtype=np.float64)
+        out = np.empty((3, x_next.shape[0]))
+        _robotis_rows(self.kernel_params(), x_next,
+                      np.ascontiguousarray(u[:, 0], dtype=np.float64),
+                      np.ascontiguousarray(goal, dtype=np.float64),
+                      np.ascontiguousarray(collision, dtype=np.float64), out)
+        return {"heading_distance": out[0], "goal": out[1], "collision": out[2]}
+
+
+for _cls in (Sparse, Shaped, Robotis):
+    _cls._kernel_base = _cls

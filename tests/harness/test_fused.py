@@ -1,0 +1,238 @@
+"""The compiled trial loops (``bench.kernels``) give the Python loop's arrays bit for bit.
+
+Each case runs one cell twice through ``runner.run``: ``fused=False`` (the runner's per-step
+Python loop over the plugins) and ``fused=True`` (the compiled loop, one row at a time), and
+compares every stored array by its bits (NaN equal to NaN, but −0.0 not equal to +0.0):
+states, actions, rewards, reward components, returns, discounted returns, diagnostics, events,
+diverged trials, and the names (and order) of components and diagnostics.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from bench import kernels, registry, runner
+from bench.errors import ContractError
+from bench.grid import Grid, resolve_all
+from learners.mlac import Mlac
+from plants.arm import Arm
+from rewards.arm import Quadratic
+
+ARM = """
+name = "fused"
+seed = 5
+experiments = {experiments}
+trials = {trials}
+steps = {steps}
+discount = 0.97
+{schedule}
+[plant]
+name = "arm"
+[learner]
+name = "{learner}"
+actor_size = 300
+critic_size = 200
+{learner_extra}
+[reward]
+name = "{reward}"
+{reward_extra}
+"""
+
+
+def arm_cell(learner="mlac", reward="quadratic", experiments=3, trials=7, steps=50,
+             learner_extra="", reward_extra="", schedule=""):
+    if learner == "mlac":
+        learner_extra = "model_size = 40\n" + learner_extra
+    text = ARM.format(experiments=experiments, trials=trials, steps=steps, learner=learner,
+                      reward=reward, learner_extra=learner_extra, reward_extra=reward_extra,
+                      schedule=schedule)
+    return resolve_all(Grid.parse(text))[0]
+
+
+def same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    a, b = np.asarray(a), np.asarray(b)
+    if a.shape != b.shape or a.dtype != b.dtype:
+        return False
+    if a.dtype.kind != "f":
+        return np.array_equal(a, b)
+    na, nb = np.isnan(a), np.isnan(b)
+    return bool(np.array_equal(na, nb)
+                and np.array_equal(a[~na].view(np.uint64), b[~nb].view(np.uint64)))
+
+
+def assert_same_trajectories(slow: runner.Trajectories, fast: runner.Trajectories) -> None:
+    for name in ("seeds", "states", "actions", "rewards", "returns", "discounted",
+                 "diverged_trial"):
+        assert same_bits(getattr(slow, name), getattr(fast, name)), name
+    for part in ("components", "diagnostics", "events"):
+        a, b = getattr(slow, part), getattr(fast, part)
+        assert list(a) == list(b), part
+        for key in a:
+            assert same_bits(a[key], b[key]), f"{part}[{key}]"
+    assert slow.info == fast.info
+
+
+def both(cell, seeds):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)   # overflow in the diverging cases
+        slow = runner.run(cell, seeds, fused=False)
+        fast = runner.run(cell, seeds, fused=True)
+    return slow, fast
+
+
+@pytest.mark.parametrize("learner", ["mlac", "sac"])
+@pytest.mark.parametrize("reward", ["quadratic", "absolute", "sqrt"])
+def test_compiled_loop_equals_python_loop(learner, reward):
+    """Memories fill within the first trials, so later ones replace samples by score; the
+    last trial is the greedy one."""
+    slow, fast = both(arm_cell(learner, reward), [0, 1, 2])
+    assert_same_trajectories(slow, fast)
+    assert np.isfinite(fast.returns).all()
+    assert list(fast.diagnostics) == (["td_error", "value", "model_error", "actor_gradient"]
+                                      if learner == "mlac" else ["td_error", "value"])
+    assert list(fast.components) == ["phi", "omega", "action"]
+
+
+@pytest.mark.parametrize("learner", ["mlac", "sac"])
+@pytest.mark.parametrize("reward", ["quadratic", "absolute", "sqrt"])
+def test_reward_on_the_current_state_and_exploration_every_third_step(learner, reward):
+    cell = arm_cell(learner, reward, learner_extra="explore_every = 3\nsigma = 2.0",
+                    reward_extra='state = "current"\np = [0.01]')
+    assert_same_trajectories(*both(cell, [4, 7]))
+
+
+@pytest.mark.parametrize("learner", ["mlac", "sac"])
+def test_continuing_schedule_and_no_greedy_trial(learner):
+    cell = arm_cell(learner, trials=4, schedule="continuing = true\ngreedy_final = false")
+    slow, fast = both(cell, [0, 1])
+    assert_same_trajectories(slow, fast)
+    assert np.array_equal(fast.states[:, 1, 0], fast.states[:, 0, -1])
+
+
+@pytest.mark.parametrize("learner, alpha", [("sac", 30.0), ("mlac", 100.0)])
+def test_diverging_rows(learner, alpha):
+    """A critic step size far too large makes some rows' values overflow at different trials
+    (found by trying: SAC row 1 diverges in trial 7; MLAC rows in trials 4 and 5)."""
+    cell = arm_cell(learner, experiments=8, trials=8, steps=60,
+                    learner_extra=f"critic_alpha = {alpha}")
+    slow, fast = both(cell, list(range(8)))
+    assert_same_trajectories(slow, fast)
+    diverged = fast.diverged_trial
+    assert (diverged >= 0).any() and (diverged > 0).any()
+    if learner == "sac":
+        assert (diverged < 0).any()          # and others run to the end
+    for b in np.flatnonzero(diverged >= 0):
+        assert np.isnan(fast.states[b, diverged[b]:]).all()
+        assert np.isfinite(fast.returns[b, :diverged[b]]).all()
+
+
+def test_rows_are_independent_of_the_batch():
+    cell = arm_cell("mlac", trials=4)
+    whole = runner.run(cell, [0, 1, 2], fused=True)
+    one = runner.run(cell, [2], fused=True)
+    assert same_bits(whole.states[2], one.states[0])
+    assert same_bits(whole.diagnostics["actor_gradient"][2], one.diagnostics["actor_gradient"][0])
+
+
+class SlowArm(Arm):
+    def step(self, x, u):
+        return super().step(x, u)
+
+
+class LoudQuadratic(Quadratic):
+    def __call__(self, x, u, x_next, events=None):
+        return 2.0 * super().__call__(x, u, x_next, events)
+
+
+class OtherMlac(Mlac):
+    def update(self, transition):
+        return super().update(transition)
+
+
+@pytest.mark.parametrize("kind, name, cls", [("plant", "slow_arm", SlowArm),
+                                             ("reward", "loud_quadratic", LoudQuadratic),
+                                             ("learner", "other_mlac", OtherMlac)])
+def test_a_subclass_that_changes_a_method_gets_the_python_loop(monkeypatch, kind, name, cls):
+    monkeypatch.setitem(registry._cache, (kind, name), cls)
+    cell = arm_cell("mlac", trials=2, steps=10)
+    cell.document[kind]["name"] = name
+    with pytest.raises(ContractError, match="no compiled trial loop"):
+        runner.run(cell, [0], fused=True)
+    runner.run(cell, [0])                     # the Python loop runs it
+
+
+def test_environment_switch(monkeypatch):
+    monkeypatch.setenv(kernels.ENV, "0")
+    assert not kernels.enabled(None)
+    assert kernels.enabled(True)
+    monkeypatch.setenv(kernels.ENV, "1")
+    assert kernels.enabled(None) and not kernels.enabled(False)
+
+
+def test_source_digest_follows_the_sources(tmp_path, monkeypatch):
+    """The compiled loop's cache key includes this digest (in its closure), so editing a
+    kernel in another file recompiles it instead of loading stale code."""
+    from learners import fused
+    assert fused.ac_row.py_func.__closure__ is not None
+    captured = [c.cell_contents for c in fused.ac_row.py_func.__closure__]
+    assert fused._DEPS in captured
+    a = kernels.source_digest("learners.llr", "plants.arm")
+    assert a == kernels.source_digest("learners.llr", "plants.arm")
+    assert a != kernels.source_digest("learners.llr", "rewards.arm")
+
+
+NAV = """
+name = "fused-nav"
+seed = 8
+experiments = 3
+trials = {trials}
+steps = {steps}
+discount = 0.99
+continuing = {continuing}
+greedy_final = {greedy}
+[plant]
+name = "unicycle"
+{plant_extra}
+[learner]
+name = "{learner}"
+{learner_extra}
+[reward]
+name = "{reward}"
+"""
+
+
+def nav_cell(learner="differential_ac", reward="shaped", trials=3, steps=400, plant_extra="",
+             learner_extra="", continuing="true", greedy="false"):
+    text = NAV.format(learner=learner, reward=reward, trials=trials, steps=steps,
+                      plant_extra=plant_extra, learner_extra=learner_extra,
+                      continuing=continuing, greedy=greedy)
+    return resolve_all(Grid.parse(text))[0]
+
+
+@pytest.mark.parametrize("learner", ["differential_ac", "discounted_ac"])
+@pytest.mark.parametrize("reward", ["sparse", "shaped", "robotis"])
+def test_navigation_compiled_loop_equals_python_loop(learner, reward):
+    """Large step sizes so that goals (respawned from the row's generator through the
+    plant's Python draw) and collisions happen within a few hundred steps."""
+    cell = nav_cell(learner, reward, learner_extra="alpha_theta = 0.5\nalpha_w = 0.5")
+    slow, fast = both(cell, [0, 1, 2])
+    assert_same_trajectories(slow, fast)
+    assert np.nansum(fast.events["collision"]) > 0
+    if reward != "sparse":                    # sparse finds no goal this early
+        assert np.nansum(fast.events["goal"]) > 0
+    assert list(fast.events) == ["goal", "collision"] and not fast.components
+
+
+def test_navigation_with_obstacles_two_actions_learned_sigma_and_traces():
+    cell = nav_cell("discounted_ac", "robotis", trials=4, steps=250,
+                    plant_extra='obstacles = true\ncontrol = "omega_v"',
+                    learner_extra="learn_sigma = true\nlambda_w = 0.8\nlambda_theta = 0.5\n"
+                                  "reset_traces = true\nalpha_theta = 0.3\ndims = [0, 1, 2]\n"
+                                  "tiles = 4",
+                    continuing="false", greedy="true")
+    slow, fast = both(cell, [0, 1, 2])
+    assert_same_trajectories(slow, fast)
+    assert fast.actions.shape[-1] == 2
