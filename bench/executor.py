@@ -27,9 +27,12 @@ from bench.progress import Progress
 
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
                "NUMBA_NUM_THREADS", "VECLIB_MAXIMUM_THREADS")
-# In seed-units: the per-step interpreter cost a job pays whatever its size (measured: a few
-# seeds' worth for MLAC, 10-20 for cheap plants such as the unicycle).
-JOB_OVERHEAD = 8.0
+# In seed-units: what a job costs whatever its size. With the compiled trial loops
+# (bench.kernels) rows run one at a time, so a batch no longer amortises a per-step
+# interpreter cost; what is left per job (building the plugins, pickling the results back,
+# the job's viewer logs) is about one seed's worth (docs/performance.md). Small jobs also
+# keep the tail short: the last job's results are written after every core is idle.
+JOB_OVERHEAD = 1.0
 
 
 @dataclass(frozen=True)
