@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from bench import atomic, claims, stats, store
+from bench import atomic, claims, perfwatch, stats, store
 from bench.executor import run_grid
 from bench.grid import Grid
 from bench.seeding import Role, generator
@@ -94,7 +94,8 @@ def compare(previous: dict[str, Any], current: dict[str, Any]) -> tuple[list[str
 
 def nightly(grids: list[str], out: Path, force: bool = False, date: str | None = None,
             workers: int | None = None, progress: str = "auto",
-            claims_files: dict[str, Path] | None = None, log: str = "final") -> dict[str, Any]:
+            claims_files: dict[str, Path] | None = None, log: str = "final",
+            perf: bool | None = None) -> dict[str, Any]:
     from reports.report import REPORTED, build
     out = Path(out)
     date = date or dt.datetime.now(dt.timezone.utc).date().isoformat()
@@ -125,6 +126,7 @@ def nightly(grids: list[str], out: Path, force: bool = False, date: str | None =
                 summary["reports"][paper] = str(night / paper / "report.html")
     prev = _previous(out, date)
     regressions, changed = compare(prev[1], summary) if prev else ([], [])
+    regressions += perfwatch.nightly(out, date, perf)  # benchmarks vs last night (opt-in)
     unexpected = [f"claim {p}/{cid}: status {v['status']} but it "
                   f"{'holds' if v['holds'] else 'fails'}"
                   for p, cs in summary["claims"].items() for cid, v in cs.items()

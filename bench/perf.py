@@ -1,10 +1,17 @@
 """Throughput of the LLR learners: experiment-steps per second on one core.
 
 ``python -m bench.perf`` drives the arm plant, the quadratic reward and each learner (MLAC,
-SAC) with a plain act → step → reward → update loop, B experiments at a time. It first runs
-enough exploring trials to fill the actor and critic memories (the steady state of a long
-experiment: every insertion then replaces a sample), then times ``--trials`` more trials,
-plant and reward included. One experiment-step is one row of one batched step.
+SAC) B experiments at a time, two ways: the plugins' batched Python loop (act → step → reward
+→ update, one Python step for the whole batch) and the compiled trial loop the runner uses
+when all three plugins provide kernels (``bench.kernels``; each experiment runs on its own).
+It first runs enough exploring trials to fill the actor and critic memories (the steady state
+of a long experiment: every insertion then replaces a sample), then times ``--trials`` more
+trials, plant and reward included. One experiment-step is one row of one step. It also prints
+how long a fresh process takes to load the compiled kernels (numba cache warm).
+
+``--profile`` prints where the time of one engel2014 cell goes (docs/performance.md): per LLR
+query and update, plant, reward, the compiled step and the Python loop's step, process start,
+imports, kernel loading, result writing and viewer logs.
 
 The loop is the script's own (no files, no workers): it measures the learners' kernels.
 ``--grid NAME`` instead times a whole grid through the CLI (``rewardlab run``), as a user runs
@@ -90,6 +97,76 @@ def measure(name: str, batch: int, trials: int, steps: int = 100) -> dict[str, f
             "worst": float(np.min(per_trial))}
 
 
+def _outputs(plant, trials, B: int, T: int, S: int):
+    """Fresh ``kernels.Outputs`` for T exploring trials of the arm (episodic)."""
+    from bench import kernels
+    x0 = np.stack([plant.initial_state(generators(0, range(B), Role.PLANT_INIT))
+                   for _ in range(T)], axis=1)
+    n, m = plant.state_spec.size, plant.action_spec.size
+    return kernels.Outputs(
+        x0=x0, explore=np.ones(T, dtype=bool), continuing=False,
+        states=np.full((B, T, S + 1, n), np.nan), actions=np.full((B, T, S, m), np.nan),
+        rewards=np.full((B, T, S), np.nan),
+        components=np.full((len(trials.component_names), B, T, S), np.nan),
+        events=np.full((0, B, T, S), np.nan),
+        diagnostics=np.full((len(trials.diagnostic_names), B, T), np.nan),
+        diverged_trial=np.full(B, -1, dtype=np.int64))
+
+
+def compiled(name: str, batch: int):
+    """(plant, reward, learner, trials): ``build`` and the learner's compiled trial loop."""
+    plant, reward, learner = build(name, batch)
+    trials = learner.compiled_trials(plant.compiled_kernel(), reward.compiled_kernel())
+    if trials is None:
+        raise SystemExit(f"{name}: no compiled trial loop")
+    return plant, reward, learner, trials
+
+
+def measure_compiled(name: str, batch: int, trials: int, steps: int = 100) -> dict[str, float]:
+    """``measure`` for the compiled trial loop: fill the memories, then time ``trials``
+    trials one by one (CPU time of this process; the rows of a trial one after another)."""
+    plant, _, learner, loop = compiled(name, batch)
+    warm = 0
+    while (learner.actor.fill.min() < learner.actor.spec.capacity
+           or learner.critic.fill.min() < learner.critic.spec.capacity):
+        loop.run(_outputs(plant, loop, batch, 1, steps), None)
+        warm += 1
+    per_trial = []
+    for _ in range(trials):
+        out = _outputs(plant, loop, batch, 1, steps)
+        c0 = time.process_time()
+        loop.run(out, None)
+        per_trial.append(batch * steps / (time.process_time() - c0))
+    return {"warmup_trials": warm, "experiment_steps": batch * trials * steps,
+            "median": float(np.median(per_trial)), "best": float(np.max(per_trial)),
+            "worst": float(np.min(per_trial))}
+
+
+_LOAD_SCRIPT = """
+import time
+w0, c0 = time.perf_counter(), time.process_time()
+import numpy as np
+from bench.perf import compiled, _outputs
+w1, c1 = time.perf_counter(), time.process_time()
+for name in ("mlac", "sac"):
+    plant, _, _, loop = compiled(name, 1)
+    loop.run(_outputs(plant, loop, 1, 1, 2), None)
+w2, c2 = time.perf_counter(), time.process_time()
+print(w1 - w0, c1 - c0, w2 - w1, c2 - c1)
+"""
+
+
+def fresh_load() -> dict[str, float]:
+    """A fresh interpreter: import time, then the time to load (numba cache warm) and first
+    run the compiled MLAC and SAC loops; wall and CPU seconds."""
+    import subprocess
+    import sys
+    out = subprocess.run([sys.executable, "-c", _LOAD_SCRIPT], capture_output=True, text=True,
+                         check=True).stdout.split()
+    iw, ic, lw, lc = map(float, out[-4:])
+    return {"import_wall": iw, "import_cpu": ic, "load_wall": lw, "load_cpu": lc}
+
+
 def _tree_rss(pid: int) -> int:
     """Resident memory of a process and its descendants, in bytes (Linux /proc)."""
     import os
@@ -148,6 +225,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--workers", type=int, default=None, help="with --grid: workers")
     parser.add_argument("--log", default="none", choices=("all", "final", "none"),
                         help="with --grid: the run's --log option")
+    parser.add_argument("--profile", action="store_true",
+                        help="where the time of one engel2014 cell goes (docs/performance.md)")
     args = parser.parse_args(argv)
     if args.grid:
         r = time_grid(args.grid, args.workers, args.log)
@@ -156,16 +235,24 @@ def main(argv: list[str] | None = None) -> None:
               f"{r['per_core']:,.0f} steps/s per core; peak memory of the process tree "
               f"{r['peak_rss'] / 2**20:,.0f} MiB; results {r['bytes'] / 2**20:,.1f} MiB")
         return
+    if args.profile:
+        from bench.profile import main as profile_main
+        profile_main(args.batch)
+        return
     print(f"B = {args.batch}, {args.trials} timed trials of 100 steps with full memories, "
           "plant and reward included; experiment-steps/s per core (CPU time), per trial:")
     for name in args.learners:
-        t = time.perf_counter()
         run_trial(*build(name, 1), 0, 2)  # import, load (or first compile) the kernels
-        load = time.perf_counter() - t
         res = measure(name, args.batch, args.trials)
-        print(f"{name:5s} median {res['median']:7.0f}  best {res['best']:7.0f}  worst "
-              f"{res['worst']:7.0f}   ({res['warmup_trials']} warm-up trials; kernels "
-              f"loaded in {load:.1f} s)")
+        print(f"{name:5s} Python loop    median {res['median']:7.0f}  best {res['best']:7.0f}  "
+              f"worst {res['worst']:7.0f}   ({res['warmup_trials']} warm-up trials)")
+        res = measure_compiled(name, args.batch, args.trials)
+        print(f"{name:5s} compiled loop  median {res['median']:7.0f}  best {res['best']:7.0f}  "
+              f"worst {res['worst']:7.0f}   ({res['warmup_trials']} warm-up trials)")
+    load = fresh_load()
+    print(f"fresh process (numba cache warm): imports {load['import_wall']:.2f} s wall "
+          f"({load['import_cpu']:.2f} s CPU), compiled MLAC and SAC loops loaded and first run "
+          f"in {load['load_wall']:.2f} s wall ({load['load_cpu']:.2f} s CPU)")
 
 
 if __name__ == "__main__":

@@ -33,5 +33,6 @@ def test_bench_engel2014_cell_mlac_few_trials(benchmark):
     grid = Grid.load("engel2014").with_overrides(trials=5)
     cell = resolve_all(grid)[0]
     assert cell.document["learner"]["name"] == "mlac"
-    traj = benchmark.pedantic(runner.run, args=(cell, range(50)), rounds=3, iterations=1)
+    traj = benchmark.pedantic(runner.run, args=(cell, range(50)), rounds=3, iterations=1,
+                              warmup_rounds=1)
     assert traj.states.shape == (50, 5, 101, 2) and not traj.diverged.any()

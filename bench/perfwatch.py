@@ -1,0 +1,129 @@
+"""Performance regressions, night by night: the pytest-benchmark suite ``tests/perf``.
+
+Each run executes the benchmarks with ``--benchmark-save`` into a file storage (the nightly
+uses ``DIR/benchmarks``) and, when an earlier run of the same machine and interpreter is
+stored there, compares with the latest one (``--benchmark-compare``) and fails on a median
+more than :data:`THRESHOLD_PCT` percent slower (``--benchmark-compare-fail``). The regressions
+come back as lines in the style of the nightly's claim regressions::
+
+    benchmark test_bench_llr.py::test_bench_llr_query_b50_n2000_k25: median 2.41 ms vs
+    1.19 ms (+103 %, threshold +50 %)
+
+The benchmarks need the source tree (``tests/perf`` next to ``bench``); without it a run
+reports that it was skipped, not a regression.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+TESTS = ROOT / "tests" / "perf"
+THRESHOLD_PCT = 50
+"""A median more than this much slower than the previous run's is a regression.
+
+Chosen from the run-to-run spread measured on the 2-core machine (docs/performance.md,
+"Regression threshold"): with the machine shared, repeated runs of unchanged code moved a
+benchmark's median by up to about +30 %; idle, by a few percent. 50 % stays clear of that
+noise and still catches a 2× slowdown (+100 %) of any single benchmark with margin."""
+ENV_ENABLE = "REWARDLAB_NIGHTLY_PERF"
+"""``1`` makes ``rewardlab nightly`` run the benchmarks too (off by default: a few minutes)."""
+
+
+@dataclass
+class PerfRun:
+    """One benchmark run: saved to ``saved``, compared with ``previous`` (None on the first)."""
+
+    saved: Path | None
+    previous: Path | None
+    regressions: list[str] = field(default_factory=list)
+    returncode: int = 0
+    output: str = ""
+    skipped: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.skipped is not None or (self.returncode == 0 and not self.regressions)
+
+
+def _runs(storage: Path) -> list[Path]:
+    """Saved runs in the storage, oldest first (pytest-benchmark numbers them 0001_, 0002_…)."""
+    return sorted(storage.glob("*/[0-9][0-9][0-9][0-9]_*.json"),
+                  key=lambda p: (p.name.split("_", 1)[0], p.stat().st_mtime))
+
+
+def _medians(path: Path) -> dict[str, float]:
+    data = json.loads(path.read_text())
+    return {b["fullname"]: float(b["stats"]["median"]) for b in data.get("benchmarks", [])}
+
+
+def _fmt(seconds: float) -> str:
+    for unit, scale in (("s", 1.0), ("ms", 1e-3), ("us", 1e-6)):
+        if seconds >= scale:
+            return f"{seconds / scale:.3g} {unit}"
+    return f"{seconds * 1e9:.3g} ns"
+
+
+def compare(previous: Path, current: Path, threshold: float = THRESHOLD_PCT) -> list[str]:
+    """Regression lines for every benchmark whose median grew by more than ``threshold`` %."""
+    before, now = _medians(previous), _medians(current)
+    lines = []
+    for name, median in sorted(now.items()):
+        old = before.get(name)
+        if old is None or old <= 0:
+            continue
+        change = median / old * 100.0 - 100.0
+        if change > threshold:
+            lines.append(f"benchmark {name.split('/')[-1]}: median {_fmt(median)} vs "
+                         f"{_fmt(old)} (+{change:.0f} %, threshold +{threshold:g} %)")
+    return lines
+
+
+def run(storage: Path, name: str, threshold: int = THRESHOLD_PCT, select: str | None = None,
+        env: dict[str, str] | None = None, tests: Path = TESTS) -> PerfRun:
+    """Run the benchmarks, save them as ``name`` in ``storage``, compare with the latest
+    earlier run there (if any)."""
+    storage = Path(storage).resolve()
+    if not tests.is_dir():
+        return PerfRun(None, None, skipped=f"no benchmarks at {tests} (not a source tree)")
+    storage.mkdir(parents=True, exist_ok=True)
+    earlier = _runs(storage)
+    previous = earlier[-1] if earlier else None
+    cmd = [sys.executable, "-m", "pytest", str(tests), "-q", "-p", "no:cacheprovider",
+           "--benchmark-enable", "--benchmark-only", "--benchmark-warmup=on",
+           "--benchmark-min-rounds=15", f"--benchmark-storage=file://{storage}",
+           f"--benchmark-save={name}", "--benchmark-columns=min,median,max,rounds"]
+    if select:
+        cmd += ["-k", select]
+    if previous is not None:
+        cmd += ["--benchmark-compare", f"--benchmark-compare-fail=median:{threshold}%"]
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True,
+                          env={**os.environ, **(env or {})})
+    saved = next((p for p in reversed(_runs(storage)) if p not in earlier), None)
+    result = PerfRun(saved, previous, returncode=proc.returncode,
+                     output=proc.stdout + proc.stderr)
+    if previous is not None and saved is not None:
+        result.regressions = compare(previous, saved, threshold)
+    if proc.returncode != 0 and not result.regressions:
+        tail = (proc.stdout + proc.stderr).strip().splitlines()[-1:] or [""]
+        result.regressions = [f"benchmark run failed (pytest exit {proc.returncode}): {tail[0]}"]
+    return result
+
+
+def nightly(out: Path, date: str, enabled: bool | None = None) -> list[str]:
+    """The nightly's hook: the benchmarks of this night into ``out/benchmarks`` (saved as the
+    date) compared with the previous night; returns the regression lines (none when switched
+    off: ``enabled``, default the environment variable :data:`ENV_ENABLE`)."""
+    if enabled is None:
+        enabled = os.environ.get(ENV_ENABLE, "").strip().lower() in ("1", "true", "yes", "on")
+    if not enabled:
+        return []
+    res = run(Path(out) / "benchmarks", date)
+    if res.skipped:
+        print(f"benchmarks skipped: {res.skipped}", file=sys.stderr)
+    return res.regressions
