@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from bench import atomic, claims, stats, store
+from bench import atomic, claims, perfwatch, stats, store
 from bench.executor import run_grid
 from bench.grid import Grid
 from bench.seeding import Role, generator
@@ -127,7 +127,7 @@ def compare(previous: dict[str, Any], current: dict[str, Any]) -> tuple[list[str
 def nightly(grids: list[str], out: Path, force: bool = False, date: str | None = None,
             workers: int | None = None, progress: str = "auto",
             claims_files: dict[str, Path] | None = None, log: str = "final",
-            wait: float = 0.0) -> dict[str, Any]:
+            wait: float = 0.0, perf: bool | None = None) -> dict[str, Any]:
     from bench import lock
     from bench.executor import check_out
     out = Path(out)
@@ -137,11 +137,12 @@ def nightly(grids: list[str], out: Path, force: bool = False, date: str | None =
     # One night at a time per folder: it writes DIR/<date>/ besides the grids' results (which
     # run_grid locks on its own).
     with lock.locked(out, wait=wait, what="nightly folder"):
-        return _night(loaded, out, date, force, workers, progress, claims_files, log)
+        return _night(loaded, out, date, force, workers, progress, claims_files, log, perf)
 
 
 def _night(loaded: list[Grid], out: Path, date: str, force: bool, workers: int | None,
-           progress: str, claims_files: dict[str, Path] | None, log: str) -> dict[str, Any]:
+           progress: str, claims_files: dict[str, Path] | None, log: str,
+           perf: bool | None = None) -> dict[str, Any]:
     from reports.report import REPORTED, build
     results = out / "results"
     night = out / date
@@ -182,6 +183,7 @@ def _night(loaded: list[Grid], out: Path, date: str, force: bool, workers: int |
                 summary["reports"][cf.paper] = str(night / cf.paper / "report.html")
     prev = _previous(out, date)
     regressions, changed = compare(prev[1], summary) if prev else ([], [])
+    regressions += perfwatch.nightly(out, date, perf)  # benchmarks vs last night (opt-in)
     unexpected = [f"claim {p}/{cid}: not as recorded: {'; '.join(v['problems'])}"
                   for p, cs in summary["claims"].items() for cid, v in cs.items()
                   if not v["as_recorded"]]

@@ -114,25 +114,43 @@ def _distances(q, XT, n, W, wrap, dist):
     ``XT (d, N)`` holds the inputs column by column, so that the loops vectorise. The fast
     loop shifts a wrapped difference by 2π once (``_wrap``'s first case); if that is not
     enough anywhere (a query far outside (−π, π]) the distances are recomputed with ``_wrap``.
+    Two inputs with the second not wrapped (actor and critic: (φ, ω)) take one fused pass
+    over the samples; its sum |w_0 a_0| + |w_1 a_1| is the column loop's, term for term, so
+    every distance is the same bit for bit (a distance depends on q and x_i alone).
     """
     d = XT.shape[0]
     far = False
-    for j in range(d):
-        qj = q[j]
-        wj = W[j]
-        xj = XT[j]
-        if wrap[j]:
+    if d == 2 and not wrap[1]:
+        q0 = q[0]
+        q1 = q[1]
+        w0 = W[0]
+        w1 = W[1]
+        if wrap[0]:
             for i in range(n):
-                a = qj - xj[i]
+                a = q0 - XT[0, i]
                 a = a - TWO_PI if a > np.pi else a
                 a = a + TWO_PI if a <= -np.pi else a
                 far |= (a > np.pi) | (a <= -np.pi)
-                v = abs(wj * a)
-                dist[i] = v if j == 0 else dist[i] + v
+                dist[i] = abs(w0 * a) + abs(w1 * (q1 - XT[1, i]))
         else:
             for i in range(n):
-                v = abs(wj * (qj - xj[i]))
-                dist[i] = v if j == 0 else dist[i] + v
+                dist[i] = abs(w0 * (q0 - XT[0, i])) + abs(w1 * (q1 - XT[1, i]))
+    else:
+        for j in range(d):
+            qj = q[j]
+            wj = W[j]
+            if wrap[j]:
+                for i in range(n):
+                    a = qj - XT[j, i]
+                    a = a - TWO_PI if a > np.pi else a
+                    a = a + TWO_PI if a <= -np.pi else a
+                    far |= (a > np.pi) | (a <= -np.pi)
+                    v = abs(wj * a)
+                    dist[i] = v if j == 0 else dist[i] + v
+            else:
+                for i in range(n):
+                    v = abs(wj * (qj - XT[j, i]))
+                    dist[i] = v if j == 0 else dist[i] + v
     if far:
         for i in range(n):
             s = 0.0
@@ -183,33 +201,51 @@ def _smallest(values, n, kk, meas, nb, bound, first, stride):
 
 @njit(cache=True)
 def _select(dist, n, kk, meas, nb, bmin):
+    """``_select_into`` with its own integer scratch."""
+    return _select_into(dist, n, kk, meas, nb, bmin,
+                        np.empty(n + (n + _BLOCK - 1) // _BLOCK + 1, dtype=np.int64))
+
+
+@njit(cache=True)
+def _select_into(dist, n, kk, meas, nb, bmin, iwork):
     """The kk nearest (query step 3): the kk smallest of dist[:n] by (distance, index) into
     meas[:kk] / nb[:kk], ascending; returns kk (fewer only if distances are NaN).
 
-    A later equal distance never displaces an earlier one, so ties go to the lower index.
-    Prefilter (same result as a full scan, fewer unpredictable branches): take the minima of
-    blocks of 8 and a bound T with at least kk block minima ≤ T (so at least kk distances are
-    ≤ T, and no distance > T can be among the kk nearest), narrowed by bisection until at most
-    1.5·kk blocks qualify; then scan only those blocks, in index order.
+    Ties go to the lower index. Prefilter (same result as a full scan): split the samples
+    into C = ⌈n/8⌉ strided blocks {c, c + C, …, c + 7C} (their minima are one vectorised
+    elementwise pass over 8 contiguous runs), take a bound T with at least kk block minima
+    ≤ T (so at least kk distances are ≤ T, and no distance > T can be among the kk nearest),
+    narrowed by bisection until at most 1.5·kk blocks qualify. The candidates ≤ T of those
+    blocks are gathered without branches, run by run (so in index order), and insertion-
+    selected in that order, as the full scan would. ``bmin``: float scratch of C entries;
+    ``iwork``: integer scratch of C + n entries.
     """
-    nblk = (n + _BLOCK - 1) // _BLOCK
-    if nblk <= 2 * kk:
+    C = (n + _BLOCK - 1) // _BLOCK
+    if C <= 2 * kk:
         return _smallest(dist, n, kk, meas, nb, np.inf, bmin, 1)
-    for blk in range(nblk):
-        base = blk * _BLOCK
-        v = dist[base]
-        for i in range(base + 1, min(n, base + _BLOCK)):
-            w = dist[i]
-            v = w if w < v else v
-        bmin[blk] = v
+    R = n // C                                 # full runs of C samples (7 or 8)
+    for c in range(C):
+        bmin[c] = dist[c]
+    for r in range(1, R):
+        base = r * C
+        for c in range(C):
+            w = dist[base + c]
+            v = bmin[c]
+            bmin[c] = w if w < v else v
+    rem = n - R * C
+    base = R * C
+    for c in range(rem):
+        w = dist[base + c]
+        v = bmin[c]
+        bmin[c] = w if w < v else v
     lo = bmin[0]
     hi = bmin[0]
     for i in range(kk):                      # the largest of kk block minima: a valid bound
         hi = bmin[i] if bmin[i] > hi else hi
-    for i in range(nblk):
+    for i in range(C):
         lo = bmin[i] if bmin[i] < lo else lo
     c = 0
-    for i in range(nblk):
+    for i in range(C):
         c += bmin[i] <= hi
     if c < kk:                               # NaN distances
         return _smallest(dist, n, kk, meas, nb, np.inf, bmin, 1)
@@ -220,14 +256,42 @@ def _select(dist, n, kk, meas, nb, bmin):
         if not (lo < mid and mid < hi):      # no progress (many equal block minima)
             break
         cm = 0
-        for i in range(nblk):
+        for i in range(C):
             cm += bmin[i] <= mid
         if cm >= kk:
             hi = mid
             c = cm
         else:
             lo = mid
-    return _smallest(dist, n, kk, meas, nb, hi, bmin, _BLOCK)
+    nq = 0                                   # the qualifying blocks, ascending
+    for c in range(C):
+        iwork[nq] = c
+        nq += bmin[c] <= hi
+    nc = 0                                   # their candidates, in index order
+    for r in range(R + 1):
+        base = r * C
+        lim = C if r < R else rem
+        for t in range(nq):
+            c = iwork[t]
+            if c >= lim:
+                break
+            i = base + c
+            iwork[C + nc] = i
+            nc += dist[i] <= hi
+    cnt = 0
+    thr = np.inf
+    for t in range(nc):
+        i = iwork[C + t]
+        di = dist[i]
+        if cnt < kk:
+            _insert_sorted(meas, nb, cnt, di, i)
+            cnt += 1
+            if cnt == kk:
+                thr = meas[kk - 1]
+        elif di < thr:
+            _insert_sorted(meas, nb, kk - 1, di, i)
+            thr = meas[kk - 1]
+    return cnt
 
 
 @njit(cache=True)
@@ -359,9 +423,10 @@ def _lstsq_rows(A, Yk, k, p, m, Aw, Rw, Vw, beta):
 
 
 @njit(cache=True)
-def _scratch(work, N, K, d, m):
-    """Views into the flat float scratch ``work`` (``_scratch_size`` long) of one row's query:
-    distances (N,), block minima, regressors A and Yk, the QR/SVD work arrays, β, q'."""
+def _scratch(work, iwork, N, K, d, m):
+    """The scratch tuple of one row's query: views into the flat float scratch ``work``
+    (``_scratch_size`` long): distances (N,), block minima, regressors A and Yk, the QR/SVD
+    work arrays, β, q'; and the integer scratch ``iwork`` (``_iscratch_size`` long)."""
     p = d + 1
     kk = max(K, p)
     o1 = N
@@ -375,7 +440,7 @@ def _scratch(work, N, K, d, m):
     return (work[:o1], work[o1:o2], work[o2:o3].reshape((kk, p)),
             work[o3:o4].reshape((kk, m)), work[o4:o5].reshape((kk, p)),
             work[o5:o6].reshape((p, p)), work[o6:o7].reshape((p, p)),
-            work[o7:o8].reshape((p, m)), work[o8:o8 + d])
+            work[o7:o8].reshape((p, m)), work[o8:o8 + d], iwork)
 
 
 def _scratch_size(N: int, K: int, d: int, m: int) -> int:
@@ -384,19 +449,33 @@ def _scratch_size(N: int, K: int, d: int, m: int) -> int:
     return N + (N + _BLOCK - 1) // _BLOCK + 2 * kk * p + kk * m + 2 * p * p + p * m + d
 
 
+def _iscratch_size(N: int) -> int:
+    return N + (N + _BLOCK - 1) // _BLOCK + 1
+
+
 @njit(cache=True)
-def _query_row(XT, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, nb, fit, meas, work):
+def _new_scratch(N, K, d, m):
+    """A fresh scratch tuple (``_scratch`` of zeroed arrays of the sizes above)."""
+    p = d + 1
+    kk = max(K, p)
+    size = N + (N + _BLOCK - 1) // _BLOCK + 2 * kk * p + kk * m + 2 * p * p + p * m + d
+    return _scratch(np.zeros(size), np.zeros(N + (N + _BLOCK - 1) // _BLOCK + 1,
+                                             dtype=np.int64), N, K, d, m)
+
+
+@njit(cache=True)
+def _query_row(XT, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, nb, fit, meas, sc):
     """Query one memory (inputs XT (d, N), outputs Y (N, m), n samples) at q (d,); returns
     (count, status).
 
     Writes output ``out_y (m,)``, gradient ``out_grad (d, m)``, and for the ``count`` neighbours
-    their slots ``nb``, local-fit values ``fit (K, m)`` and measures ``meas``; ``work`` is
-    scratch.
+    their slots ``nb``, local-fit values ``fit (K, m)`` and measures ``meas``; ``sc`` is the
+    scratch tuple of ``_scratch`` (made once per batch or per row run, not per query).
     """
-    d, N = XT.shape
+    d = XT.shape[0]
     m = Y.shape[1]
     p = d + 1
-    dist, bmin, A, Yk, Aw, Rw, Vw, beta, qloc = _scratch(work, N, K, d, m)
+    dist, bmin, A, Yk, Aw, Rw, Vw, beta, qloc, iwork = sc
     for o in range(m):
         out_y[o] = 0.0
         for j in range(d):
@@ -406,7 +485,70 @@ def _query_row(XT, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, nb, fit
     # Step 2: weighted L1 distances.
     _distances(q, XT, n, W, wrap, dist)
     # Step 3: the K' nearest by (distance, slot).
-    kk = _select(dist, n, min(n, K), meas, nb, bmin)
+    kk = _select_into(dist, n, min(n, K), meas, nb, bmin, iwork)
+    return _fit_row(XT, Y, kk, q, wrap, robust, misfit, out_y, out_grad, nb, fit, meas, sc)
+
+
+@njit(cache=True, inline="always")
+def _distance_one(q, XT, i, W, wrap):
+    """Sample i's distance to q, as ``_distances`` stores it (its recomputation formula;
+    every path of ``_distances`` gives this value for every sample)."""
+    s = 0.0
+    for j in range(XT.shape[0]):
+        a = q[j] - XT[j, i]
+        s += abs(W[j] * (_wrap(a) if wrap[j] else a))
+    return s
+
+
+@njit(cache=True)
+def _requery_row(XT, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, nb, fit, meas, sc,
+                 prev_n, slot):
+    """``_query_row`` at the point of the previous query on this scratch, after one insertion
+    (into ``slot``; the memory held ``prev_n`` samples then, n now): the same results, with
+    the previous distances (``sc``) and neighbour list (``nb``/``meas`` on entry, a distance-
+    scored memory) brought up to date instead of recomputed.
+
+    Only sample ``slot`` moved, so its distance is recomputed; if it was not among the
+    K' = K nearest, the new nearest are the old ones with (d_slot, slot) merged in by
+    (distance, slot): every other sample still has K' samples before it. Otherwise (or while
+    K' grows, prev_n < K) the neighbours are selected afresh from the distances."""
+    d = XT.shape[0]
+    m = Y.shape[1]
+    dist, bmin = sc[0], sc[1]
+    iwork = sc[9]
+    for o in range(m):
+        out_y[o] = 0.0
+        for j in range(d):
+            out_grad[j, o] = 0.0
+    dist[slot] = _distance_one(q, XT, slot, W, wrap)
+    kk = min(n, K)
+    listed = False
+    if prev_n >= K:
+        for t in range(kk):
+            listed |= nb[t] == slot
+    if prev_n < K or listed:
+        kk = _select_into(dist, n, kk, meas, nb, bmin, iwork)
+    else:
+        ds = dist[slot]
+        if ds < meas[kk - 1] or (ds == meas[kk - 1] and slot < nb[kk - 1]):
+            pos = kk - 1
+            while pos > 0 and (meas[pos - 1] > ds or (meas[pos - 1] == ds and nb[pos - 1] > slot)):
+                meas[pos] = meas[pos - 1]
+                nb[pos] = nb[pos - 1]
+                pos -= 1
+            meas[pos] = ds
+            nb[pos] = slot
+    return _fit_row(XT, Y, kk, q, wrap, robust, misfit, out_y, out_grad, nb, fit, meas, sc)
+
+
+@njit(cache=True)
+def _fit_row(XT, Y, kk, q, wrap, robust, misfit, out_y, out_grad, nb, fit, meas, sc):
+    """Query steps 4–6 given the kk nearest (``nb``, ``meas``); returns (count, status).
+    ``out_y``/``out_grad`` are zero on entry."""
+    d = XT.shape[0]
+    m = Y.shape[1]
+    p = d + 1
+    dist, bmin, A, Yk, Aw, Rw, Vw, beta, qloc, iwork = sc
     # Step 4: local (centred) regressors.
     for j in range(d):
         qloc[j] = 0.0 if wrap[j] else q[j]
@@ -472,36 +614,38 @@ def _query_row(XT, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, nb, fit
 
 @njit(cache=True)
 def _query_batch(XT, Y, fill, P, W, wrap, robust, misfit, K,
-                 out_y, out_grad, out_nb, out_cnt, out_fit, out_meas, out_status, work):
+                 out_y, out_grad, out_nb, out_cnt, out_fit, out_meas, out_status, work, iwork):
     """``_query_row`` for every row b and every point s of ``P (S, B, d)``; the outputs are
     stacked the same way (S, B, ...). A row's S queries run back to back, while its memory is
     in cache. Queries never change the memory."""
+    sc = _scratch(work, iwork, XT.shape[2], K, XT.shape[1], Y.shape[2])
     for b in range(XT.shape[0]):
         for s in range(P.shape[0]):
             cnt, status = _query_row(XT[b], Y[b], fill[b], P[s, b], W, wrap, robust, misfit, K,
                                      out_y[s, b], out_grad[s, b], out_nb[s, b], out_fit[s, b],
-                                     out_meas[s, b], work)
+                                     out_meas[s, b], sc)
             out_cnt[s, b] = cnt
             out_status[s, b] = status
 
 
 @njit(cache=True)
-def _insert_row(XT, Y, score, trace, fill, b, x, y, misfit, keep, gain,
+def _insert_row(XT, Y, score, trace, n, x, y, misfit, keep, gain,
                 q_y, q_nb, q_cnt, q_fit, q_meas, lanes):
-    """Insert (x, y) into row b (spec "Insert" steps 1–5) given the query at x; returns the slot."""
-    d = XT.shape[1]
-    N = XT.shape[2]
-    m = Y.shape[2]
-    cnt = q_cnt[b]
+    """Insert (x, y) into one memory (XT (d, N), Y (N, m), score, trace (N,), n samples) given
+    the query at x (spec "Insert" steps 1–5); returns (slot, new sample count)."""
+    d = XT.shape[0]
+    N = XT.shape[1]
+    m = Y.shape[1]
+    cnt = q_cnt
     for t in range(cnt):                                  # steps 1–2
-        i = q_nb[b, t]
+        i = q_nb[t]
         for o in range(m):
-            Y[b, i, o] = q_fit[b, t, o]
-        score[b, i] = keep * score[b, i] + gain * q_meas[b, t]
+            Y[i, o] = q_fit[t, o]
+        score[i] = keep * score[i] + gain * q_meas[t]
     if misfit:                                            # step 3
         s = 0.0
         for o in range(m):
-            r = q_y[b, o] - y[o]
+            r = q_y[o] - y[o]
             s += r * r
     elif cnt == 0:
         s = 0.0
@@ -511,21 +655,45 @@ def _insert_row(XT, Y, score, trace, fill, b, x, y, misfit, keep, gain,
     else:
         s = 0.0
         for t in range(cnt):
-            s += q_meas[b, t]
+            s += q_meas[t]
         s = s / cnt
-    n = fill[b]                                           # step 4
-    if n < N:
+    if n < N:                                             # step 4
         slot = n
-        fill[b] = n + 1
+        n = n + 1
     else:
-        slot = _argmin(score[b], N, lanes)
+        slot = _argmin(score, N, lanes)
     for j in range(d):                                    # step 5
-        XT[b, j, slot] = x[j]
+        XT[j, slot] = x[j]
     for o in range(m):
-        Y[b, slot, o] = y[o]
-    score[b, slot] = s
-    trace[b, slot] = 0.0
-    return slot
+        Y[slot, o] = y[o]
+    score[slot] = s
+    trace[slot] = 0.0
+    return slot, n
+
+
+@njit(cache=True)
+def _update_row(XT, Y, score, trace, n, prev, err, x, y, misfit, keep, gain, trace_decay,
+                alpha, low, high, q_y, q_nb, q_cnt, q_fit, q_meas, lanes):
+    """Spec "Update (err, x, y)" steps 1–4 on one memory (n samples, ``prev`` the slot of the
+    last insertion) given the query at x; returns (slot, new sample count)."""
+    m = Y.shape[1]
+    for i in range(n):                                    # step 1
+        trace[i] *= trace_decay
+    for t in range(q_cnt):                                # step 2
+        i = q_nb[t]
+        if i != prev:
+            trace[i] = 1.0
+    slot, n = _insert_row(XT, Y, score, trace, n, x, y, misfit, keep, gain,
+                          q_y, q_nb, q_cnt, q_fit, q_meas, lanes)  # step 3
+    trace[slot] = 1.0
+    for o in range(m):                                    # step 4
+        eo = err[o]
+        lo = low[o]
+        hi = high[o]
+        for i in range(n):
+            v = Y[i, o] + (trace[i] * eo) * alpha
+            Y[i, o] = min(max(v, lo), hi)
+    return slot, n
 
 
 @njit(cache=True)
@@ -537,8 +705,9 @@ def _insert_batch(XT, Y, score, trace, fill, last, x, y, active, misfit, keep, g
         if not active[b]:
             slots[b] = -1
             continue
-        slot = _insert_row(XT, Y, score, trace, fill, b, x[b], y[b], misfit, keep, gain,
-                           q_y, q_nb, q_cnt, q_fit, q_meas, lanes)
+        slot, fill[b] = _insert_row(XT[b], Y[b], score[b], trace[b], fill[b], x[b], y[b],
+                                    misfit, keep, gain, q_y[b], q_nb[b], q_cnt[b], q_fit[b],
+                                    q_meas[b], lanes)
         last[b] = slot
         slots[b] = slot
 
@@ -547,33 +716,16 @@ def _insert_batch(XT, Y, score, trace, fill, last, x, y, active, misfit, keep, g
 def _update_batch(XT, Y, score, trace, fill, last, err, x, y, active, misfit, keep, gain,
                   trace_decay, alpha, low, high, q_y, q_nb, q_cnt, q_fit, q_meas, slots):
     """Spec "Update (err, x, y)" steps 1–4 for every active row, given the query at x."""
-    m = Y.shape[2]
     lanes = np.empty(_BLOCK)
     for b in range(XT.shape[0]):
         if not active[b]:
             slots[b] = -1
             continue
-        n = fill[b]
-        for i in range(n):                                # step 1
-            trace[b, i] *= trace_decay
-        prev = last[b]
-        for t in range(q_cnt[b]):                         # step 2
-            i = q_nb[b, t]
-            if i != prev:
-                trace[b, i] = 1.0
-        slot = _insert_row(XT, Y, score, trace, fill, b, x[b], y[b], misfit, keep, gain,
-                           q_y, q_nb, q_cnt, q_fit, q_meas, lanes)  # step 3
+        slot, fill[b] = _update_row(XT[b], Y[b], score[b], trace[b], fill[b], last[b], err[b],
+                                    x[b], y[b], misfit, keep, gain, trace_decay, alpha, low,
+                                    high, q_y[b], q_nb[b], q_cnt[b], q_fit[b], q_meas[b], lanes)
         last[b] = slot
         slots[b] = slot
-        trace[b, slot] = 1.0
-        n = fill[b]
-        for o in range(m):                                # step 4
-            eo = err[b, o]
-            lo = low[o]
-            hi = high[o]
-            for i in range(n):
-                v = Y[b, i, o] + (trace[b, i] * eo) * alpha
-                Y[b, i, o] = min(max(v, lo), hi)
 
 
 # --------------------------------------------------------------------------------------------
@@ -624,6 +776,9 @@ class LLRQuery:
                  _block: tuple[LLRQueries, int] | None = None) -> None:
         if _block is None:
             _block = (LLRQueries(1, batch, in_dim, out_dim, neighbours), 0)
+            # Be the block's item, so that a query into this buffer marks it (owner and
+            # version) and a later update at the same points can reuse it.
+            _block[0].items[0] = self
         self.block, self.index = _block
         for name in self._FIELDS:
             setattr(self, name, getattr(self.block, name)[self.index])
@@ -704,6 +859,7 @@ class LLR:
         self._gain = 1.0 - float(spec.score_decay)
         # Scratch shared by the rows of one call (each row overwrites what it reads).
         self._work = np.zeros(_scratch_size(N, K, d, m))
+        self._iwork = np.zeros(_iscratch_size(N), dtype=np.int64)
         self._all = np.ones(B, dtype=np.bool_)
         self._own_query = LLRQuery(B, d, m, K)
         self.version = 0
@@ -731,7 +887,7 @@ class LLR:
         _query_batch(self.XT, self.Y, self.fill, out.points, self._W, self._wrap, self._robust,
                      self._misfit, self.spec.neighbours, out.output, out.gradient,
                      out.neighbours, out.count, out.fitted, out.measure, out.status,
-                     self._work)
+                     self._work, self._iwork)
         for item in out.items:
             item.owner = self
             item.version = self.version
