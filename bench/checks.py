@@ -255,7 +255,9 @@ def check_learner(learner_cls: Any, config: Any = None, plant_cls: Any = None,
 
     The plant is ``plant_cls``, else the learner's ``TEST_PLANT`` (entry-point name) with its
     ``TEST_REWARD``, else the arm with ``reward_name``. The learner is built from the plant's
-    observation space and sees its observations and events, as in a run."""
+    observation space and sees its observations and events, as in a run; the config is
+    ``config``, else the learner's ``TEST_CONFIG``, else its default; a learner with
+    ``needs_plant = True`` is also given ``plant=``, as the runner does."""
     from bench import registry
     who = f"learner {learner_cls.__name__}"
     plant = _reference_plant(plant_cls, learner_cls)
@@ -267,12 +269,15 @@ def check_learner(learner_cls: Any, config: Any = None, plant_cls: Any = None,
         reward_name = getattr(learner_cls, "TEST_REWARD", reward_name)
     reward_cls = registry.load("reward", reward_name)
     reward = reward_cls(reward_cls.Config(), ss, aspec)
-    config = config if config is not None else learner_cls.Config()
+    # A learner may name a cheaper TEST_CONFIG (e.g. the oracle's coarse grid) for this check.
+    if config is None:
+        config = getattr(learner_cls, "TEST_CONFIG", None) or learner_cls.Config()
+    extra = {"plant": plant} if getattr(learner_cls, "needs_plant", False) else {}
 
     def make(seeds: list[int]) -> Any:
         return learner_cls(config, ospec, aspec,
                            generators(BASE_SEED, seeds, Role.LEARNER_EXPLORE),
-                           generators(BASE_SEED, seeds, Role.LEARNER_INIT), reward)
+                           generators(BASE_SEED, seeds, Role.LEARNER_INIT), reward, **extra)
 
     def drive(seeds: list[int]) -> list[np.ndarray]:
         learner = make(seeds)

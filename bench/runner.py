@@ -104,9 +104,11 @@ def run(cell: ResolvedCell, seeds: Sequence[int],
     if hasattr(plant, "bind_rngs"):
         plant.bind_rngs(generators(base, seeds, Role.PLANT_EVENTS))
     reward = classes["reward"](configs["reward"], sspec, aspec)
+    # A planning learner (the oracle) declares needs_plant = True and is given the plant too.
+    extra = {"plant": plant} if getattr(classes["learner"], "needs_plant", False) else {}
     learner = classes["learner"](configs["learner"], ospec, aspec,
                                  generators(base, seeds, Role.LEARNER_EXPLORE),
-                                 generators(base, seeds, Role.LEARNER_INIT), reward)
+                                 generators(base, seeds, Role.LEARNER_INIT), reward, **extra)
     plant_rngs = generators(base, seeds, Role.PLANT_INIT)
     n, m = sspec.size, aspec.size
     low, high = aspec.low_array, aspec.high_array

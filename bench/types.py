@@ -166,6 +166,9 @@ class Learner(Protocol):
     every array a learner returns may depend on those and on row i of its inputs only.
     Bounds come from the specs, never restated. ``reward`` is given so that a model-based
     learner can use ``reward.action_gradient`` (∂ρ/∂u); a learner never calls it for rewards.
+    The exception is a planner whose class sets ``needs_plant = True`` (the ``oracle``): it is
+    also given ``plant=`` (keyword) and may call the plant's public interface (specs, ``dt``,
+    ``step``, ``initial_state``) and the reward on states of its own; it changes neither.
     """
 
     Config: ClassVar[type]
