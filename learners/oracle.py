@@ -371,10 +371,15 @@ class Solution:
         self._strides = self.grid.ext_strides
 
     def value(self, x: np.ndarray) -> np.ndarray:
-        """Interpolated V at states ``x`` (rows, n) → (rows,); row i depends on row i only."""
+        """Interpolated V at states ``x`` (rows, n) → (rows,); row i depends on row i only.
+        A non-finite row gives NaN (the kernel does not check indices, so it never sees one)."""
+        bad = ~np.isfinite(x).all(axis=1)
+        if bad.any():
+            x = np.where(bad[:, None], self.grid.lo, x)
         base, frac = self.grid.locate(x)
         out = np.empty(x.shape[0])
         _interp_rows(self._ext, base, frac, self._strides, out)
+        out[bad] = np.nan
         return out
 
 

@@ -387,6 +387,36 @@ def test_the_oracle_grid_runs_greedily_through_the_runner(monkeypatch):
     assert not traj.diverged.any()
 
 
+def test_rewardlab_run_of_an_oracle_grid_and_its_summary(tmp_path):
+    """``rewardlab run`` end to end (in-process worker) on the built-in grid's three rewards at
+    a coarse resolution, then the summary command on the stored results."""
+    import io
+
+    from bench import cli
+    text = Grid.load("engel2014-oracle").source.replace(
+        '[learner]\nname = "oracle"',
+        '[learner]\nname = "oracle"\npoints = [32, 33]\nactions = 11\nsearch_actions = 9\n'
+        'refine = 3\ntolerance = 1e-6')
+    assert "points = [32, 33]" in text
+    path = tmp_path / "oracle.toml"
+    path.write_text(text)
+    out = tmp_path / "results"
+    assert cli.main(["run", str(path), "--out", str(out), "--workers", "1", "--log", "none",
+                     "--progress", "none"]) == 0
+    buf = io.StringIO()
+    oracle_mod.summary(out, "engel2014-oracle", out=buf)
+    rows = [line for line in buf.getvalue().splitlines() if line.startswith("| ")][1:]
+    assert [r.split("|")[1].strip() for r in rows] == ["quadratic", "absolute", "sqrt"]
+    assert all("32x33 x 11" in r for r in rows)
+    assert [r.split("|")[-2].strip() for r in rows] == ["0.1416", "0.0452", "0.2492"]
+
+
+def test_value_of_a_non_finite_state_is_nan_not_a_wild_read():
+    _, _, oracle = coarse_arm()
+    v = oracle.value(np.array([[np.nan, 0.0], [0.0, np.inf], [1.0, 2.0]]))
+    assert np.isnan(v[:2]).all() and np.isfinite(v[2])
+
+
 def test_convergence_command_prints_a_table_and_a_verdict(tmp_path):
     # Two tiny levels (the real table's levels take minutes): the format and the verdict line;
     # the command solves afresh (no disk cache) and leaves the environment as it was.
