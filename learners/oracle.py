@@ -863,7 +863,7 @@ def _convergence(grid_spec: str, rewards: Sequence[str], levels: Sequence[tuple[
     def row(label: str, r: dict[str, Any]) -> str:
         times = (f"{r['seconds_transitions']:.1f} | {r['seconds_solve']:.1f}" if r["solved"]
                  else "same V | same V")
-        return (f"| {label} | {r['sse']:.5f} | {r['return']:.4f} | {r['discounted']:.4f} | "
+        return (f"| {label} | {r['sse']:.2e} | {r['return']:.4f} | {r['discounted']:.4f} | "
                 f"{r['v0']:.4f} | {r['peak_omega']:.2f} | {r['sweeps']} | "
                 f"{r['evaluation_sweeps']} | {times} | {r['trial_seconds']:.1f} |")
 
@@ -929,7 +929,7 @@ def summary(results: str | Path, grid: str = "engel2014-oracle", out: Any = sys.
         name = doc["reward"]["name"]
         res = (f"{'x'.join(map(str, lc['points']))} x {lc['actions']}, lookahead "
                f"{lc['lookahead']}, {lc['search_actions']} x {lc['refine']}")
-        print(f"| {name} | {res} | {len(traj.seeds)} | {sse.mean():.5f} | "
+        print(f"| {name} | {res} | {len(traj.seeds)} | {sse.mean():.2e} | "
               f"{traj.returns[:, -1].mean():.4f} | {traj.discounted[:, -1].mean():.4f} | "
               f"{paper.get(f'T3-{name}', 'n.a.')} |", file=out)
 
