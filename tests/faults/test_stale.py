@@ -19,7 +19,7 @@ def test_missing_trajectory_info_and_corrupt_meta_are_rewritten(cli, grids, refe
     info = (first / "trajectory_info.json").read_bytes()
     (first / "trajectory_info.json").unlink()
     (second / "meta.json").write_text('{"versions": ')
-    res = cli("claims", "engel2014", "--results", out)
+    res = cli("claims", "engel2014", "--results", out, "--seed", "7")
     one_line_error(res, "trajectory_info.json is missing", "rerun `rewardlab run`")
     before = data_files(out)
     res = cli("run", grids / "engel.toml", "--out", out, *RUN, "--log", "none")
@@ -31,7 +31,7 @@ def test_missing_trajectory_info_and_corrupt_meta_are_rewritten(cli, grids, refe
     meta = json.loads((second / "meta.json").read_text())
     assert meta["repaired"] is True and meta["key"] == second.name
     assert data_files(out) == before  # no seed recomputed
-    res = cli("claims", "engel2014", "--results", out)
+    res = cli("claims", "engel2014", "--results", out, "--seed", "7")
     assert res.returncode in (0, 1) and "Traceback" not in res.stderr, res.stderr
     assert "T3-quadratic" in res.stdout
 

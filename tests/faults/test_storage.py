@@ -43,8 +43,8 @@ def test_file_size_limit_then_rerun(cli, grids, reference, tmp_path):
     res = cli("run", grids / "engel.toml", "--out", out, *RUN)
     assert res.returncode == 0 and res.stderr == "", res.stderr
     assert data_files(out) == data_files(reference)
-    assert assert_complete(out) == len(list(reference.rglob("seeds-*"))) + \
-        len(list(reference.rglob("seed-*.parquet")))
+    recordings = [p for p in reference.rglob("seeds-*") if p.suffix in (".rrd", ".mcap")]
+    assert assert_complete(out) == len(recordings) + len(list(reference.rglob("seed-*.parquet")))
 
 
 def test_full_disk_then_rerun(cli, grids, reference, tmp_path):

@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench import checks, store
+from bench import checks, runner, store
 from bench.errors import ConfigError, ContractError
 from bench.executor import run_grid
-from bench.grid import Grid
+from bench.grid import Grid, resolve_all
 from learners.policy import Policy, PolicyConfig, arm_pd
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -34,8 +34,9 @@ def policy_grid(tmp: Path, policy: str, name: str = "engel2014-policy", extra: s
     """The engel2014 grid with the policy learner (a paper-shaped grid of another name)."""
     text = re.sub(r'name = "mlac".*', f'name = "policy"\npolicy = "{policy}"{extra}', ENGEL)
     text = text.replace('name = "engel2014"', f'name = "{name}"')
-    text = text.replace("experiments = 50", f"experiments = {experiments}")
-    text = text.replace("trials = 200", f"trials = {trials}")
+    text, n = re.subn(r"(?m)^experiments = \d+", f"experiments = {experiments}", text)
+    text, m = re.subn(r"(?m)^trials = \d+", f"trials = {trials}", text)
+    assert n == m == 1, "the engel2014 grid no longer sets experiments and trials at the top"
     path = tmp / f"{name}.toml"
     path.write_text(text)
     return path
@@ -66,10 +67,13 @@ def test_an_sb3_style_predict_object_is_called_per_row(tmp_path):
     example_policies.model.calls.clear()
     grid = policy_grid(tmp_path, "example_policies:model", name="sb3", experiments=3,
                        trials=1)
-    run_grid(Grid.load(grid), tmp_path / "res", workers=1, progress="none", log="none")
+    # Jobs run in child processes (bench.pool), so count the calls of an in-process run.
+    for cell in resolve_all(Grid.load(grid)):
+        runner.run(cell, [0, 1, 2])
     calls = example_policies.model.calls
     assert len(calls) == 3 * 3 * 100  # 3 cells x 3 rows x 100 steps, one row at a time
     assert set(calls) == {((1, 2), True)}
+    run_grid(Grid.load(grid), tmp_path / "res", workers=1, progress="none", log="none")
     entry = store.read_index(tmp_path / "res", "sb3")[0]
     traj = store.load_trajectories(tmp_path / "res" / "sb3" / entry["key"])
     # float32 actions are stored as the float64 of the float32 values

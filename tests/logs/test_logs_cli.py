@@ -76,8 +76,8 @@ def test_view_one_experiment_selects_it_with_a_blueprint(smoke):
     origins = {r["ViewBlueprint:space_origin"][0] for r in rows.values()
                if "ViewBlueprint:space_origin" in r}
     e = rerun_log.exp_path(3)
-    # bench/logs/view.py does not pass the arm to rerun_log.blueprint (yet): no arm view here
-    assert origins == {f"{e}/state", f"{e}/action", e, "/exp"}
+    # the smoke grid's cells are arm cells: the blueprint shows the arm picture too
+    assert origins == {f"{e}/state", f"{e}/action", f"{e}/arm", e, "/exp"}
     # the whole grid: one recording (and blueprint) per cell
     cmd = printed_command(rewardlab("view", str(smoke / "smoke"), "--experiment", "3"))
     assert len(cmd[1:]) == 2 * len(store.read_index(smoke, "smoke"))
