@@ -12,6 +12,16 @@ A paper folder ``bench/papers/<paper>/`` holds ``grid.toml``, the paper module
     [[claim]]
     id = "T3-quadratic"           # kind, metric, cells, paper, unit, tolerance, reason, ...
     [claim.recorded]              # written by `rewardlab claims PAPER --record`, never by hand
+    [quick]                       # a smaller budget: the paper-claims suite of `pytest` (CI)
+    experiments = 30
+    seeds = [2014]
+    [claim.recorded_quick]        # written by `rewardlab claims PAPER --quick --record`
+
+The *full* budget (``experiments``, ``seeds``) is the one whose verdicts count: the nightly,
+``rewardlab claims`` and ``rewardlab run PAPER --claims`` use it. The *quick* budget is what a
+test session can afford (the CI's whole run must stay under 15 minutes); its verdicts have wider
+CIs (more of them inconclusive) and are recorded on their own, so that the suite still catches a
+claim that starts or stops reproducing, or drifts, at that budget.
 
 Each claim is evaluated under each base seed (:func:`evaluate`): its kind
 (:mod:`bench.claimkinds`, or the paper's own) gives parts with 95 % bootstrap CIs and bands, and
@@ -46,9 +56,11 @@ from bench.seeding import Role, generator
 from bench.verdicts import INCONCLUSIVE, RECORDABLE, Part, across_seeds, combine
 
 CLAIM_KEYS = ("id", "kind", "metric", "cells", "paper", "unit", "tolerance", "reason",
-              "source", "statement", "comment", "recorded")
+              "source", "statement", "comment", "recorded", "recorded_quick")
 TOP_KEYS = ("paper", "title", "grid", "metrics", "experiments", "seeds", "reading", "claim",
-            "recorded")
+            "recorded", "quick", "recorded_quick")
+TIERS = ("full", "quick")
+"""The budgets of a claims file: ``full`` (top-level experiments and seeds) and ``quick``."""
 N_RESAMPLES = 4000
 
 
@@ -85,6 +97,12 @@ class ClaimsFile:
     claims: tuple[Claim, ...]
     path: Path
     module: paper_mod.Paper
+    tier: str = "full"
+
+    @property
+    def recorded_key(self) -> str:
+        """Where this tier's recorded verdicts live in each claim's table."""
+        return "recorded" if self.tier == "full" else f"recorded_{self.tier}"
 
     def kind(self, name: str) -> Any:
         return self.module.kinds.get(name) or CORE[name]
@@ -129,7 +147,25 @@ def _reading(doc: dict[str, Any], module: paper_mod.Paper, where: str) -> dict[s
     return reading
 
 
-def load_claims(paper: str, path: Path | None = None) -> ClaimsFile:
+def _budget(table: dict[str, Any], where: str) -> tuple[int | None, list[int]]:
+    experiments = table.get("experiments")
+    if experiments is not None and (isinstance(experiments, bool)
+                                    or not isinstance(experiments, int) or experiments < 2):
+        raise ClaimsError(f"{where}: 'experiments' must be an integer >= 2, got "
+                          f"{experiments!r}", "write experiments = 200")
+    seeds = table.get("seeds", [])
+    if not isinstance(seeds, list) or not all(
+            isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds) \
+            or len(set(seeds)) != len(seeds):
+        raise ClaimsError(f"{where}: 'seeds' must be a list of distinct non-negative "
+                          f"integers, got {seeds!r}", "write seeds = [2014, 77]")
+    return experiments, seeds
+
+
+def load_claims(paper: str, path: Path | None = None, tier: str = "full") -> ClaimsFile:
+    """The claims file of ``paper`` (or ``path``) under budget ``tier`` (:data:`TIERS`)."""
+    if tier not in TIERS:
+        raise ClaimsError(f"unknown claims budget '{tier}'", f"use one of {', '.join(TIERS)}")
     path = Path(path or claims_path(paper))
     try:
         doc = tomllib.loads(path.read_text(encoding="utf-8"))
@@ -142,17 +178,19 @@ def load_claims(paper: str, path: Path | None = None) -> ClaimsFile:
                               f"Known keys: {', '.join(TOP_KEYS)}")
     name = doc.get("paper", paper)
     module = paper_mod.load(name, doc.get("metrics"))
-    experiments = doc.get("experiments")
-    if experiments is not None and (isinstance(experiments, bool)
-                                    or not isinstance(experiments, int) or experiments < 2):
-        raise ClaimsError(f"{where}: 'experiments' must be an integer >= 2, got "
-                          f"{experiments!r}", "write experiments = 200")
-    seeds = doc.get("seeds", [])
-    if not isinstance(seeds, list) or not all(
-            isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds) \
-            or len(set(seeds)) != len(seeds):
-        raise ClaimsError(f"{where}: 'seeds' must be a list of distinct non-negative "
-                          f"integers, got {seeds!r}", "write seeds = [2014, 77]")
+    experiments, seeds = _budget(doc, where)
+    quick = doc.get("quick", {})
+    if not isinstance(quick, dict) or set(quick) - {"experiments", "seeds"}:
+        raise ClaimsError(f"{where}: [quick] takes experiments and seeds only",
+                          "write [quick] experiments = 30, seeds = [2014]")
+    quick_budget = _budget(quick, f"{where} [quick]")
+    if tier == "quick":
+        if "experiments" not in quick:
+            raise ClaimsError(f"{where} has no [quick] budget",
+                              "add [quick] with experiments = N and seeds = [...]")
+        experiments = quick_budget[0]
+        seeds = quick_budget[1] or seeds
+    recorded_key = "recorded" if tier == "full" else f"recorded_{tier}"
     reading = _reading(doc, module, where)
     kinds = {**CORE, **module.kinds}
     claims, seen = [], set()
@@ -182,11 +220,13 @@ def load_claims(paper: str, path: Path | None = None) -> ClaimsFile:
         if raw["id"] in seen:
             raise ClaimsError(f"{at}: duplicate id '{raw['id']}'", "give each claim its id")
         seen.add(raw["id"])
-        recorded = raw.get("recorded")
-        if recorded is not None and (not isinstance(recorded, dict)
-                                     or recorded.get("verdict") not in RECORDABLE):
-            raise ClaimsError(f"{at}: 'recorded' is not a recorded verdict",
-                              "rerun rewardlab claims PAPER --record (never edit it by hand)")
+        for k in ("recorded", "recorded_quick"):
+            rec = raw.get(k)
+            if rec is not None and (not isinstance(rec, dict)
+                                    or rec.get("verdict") not in RECORDABLE):
+                raise ClaimsError(f"{at}: '{k}' is not a recorded verdict",
+                                  "rerun rewardlab claims PAPER --record (never edit it by hand)")
+        recorded = raw.get(recorded_key)
         cells = raw["cells"] if isinstance(raw["cells"], list) else [raw["cells"]]
         claims.append(Claim(id=raw["id"], kind=raw["kind"], metric=raw["metric"],
                             cells=tuple(cells), reason=raw["reason"], paper=raw.get("paper"),
@@ -197,7 +237,7 @@ def load_claims(paper: str, path: Path | None = None) -> ClaimsFile:
         raise ClaimsError(f"{path} holds no [[claim]]", "add claims")
     return ClaimsFile(paper=name, title=doc.get("title", ""), grid=doc.get("grid", name),
                       experiments=experiments, seeds=tuple(seeds), reading=reading,
-                      claims=tuple(claims), path=path, module=module)
+                      claims=tuple(claims), path=path, module=module, tier=tier)
 
 
 # ---------------------------------------------------------------- evaluation
@@ -326,6 +366,7 @@ class ClaimResult:
     reading: dict[str, Any]
     experiments: int | None
     problems: list[str] = field(default_factory=list)
+    tier: str = "full"
 
     @property
     def verdict(self) -> str:
@@ -345,7 +386,8 @@ def compare(result: ClaimResult) -> list[str]:
     rec = result.claim.recorded
     cid = result.claim.id
     if rec is None:
-        return [f"{cid}: no recorded verdict yet (rewardlab claims PAPER --record)"]
+        flag = "" if result.tier == "full" else f"--{result.tier} "
+        return [f"{cid}: no recorded verdict yet (rewardlab claims PAPER {flag}--record)"]
     problems = []
     if rec.get("verdict") != result.verdict:
         problems.append(f"{cid}: verdict {result.verdict}, recorded {rec.get('verdict')}")
@@ -397,10 +439,11 @@ class Check:
 
 def check(paper: str, results: Path, grid: str | None = None,
           seeds: tuple[int, ...] | None = None, reading: dict[str, Any] | None = None,
-          claims_file: Path | None = None) -> Check:
-    """The claims of ``paper`` on stored results, under each base seed of the claims file (or
-    ``seeds``; for another ``grid``, e.g. an ablation, the seed it was last run with)."""
-    cf = load_claims(paper, claims_file)
+          claims_file: Path | None = None, tier: str = "full") -> Check:
+    """The claims of ``paper`` on stored results, under each base seed of the claims file's
+    budget ``tier`` (or ``seeds``; for another ``grid``, e.g. an ablation, the seed it was last
+    run with)."""
+    cf = load_claims(paper, claims_file, tier)
     return check_loaded(cf, results, grid, seeds, reading)
 
 
@@ -417,7 +460,8 @@ def check_loaded(cf: ClaimsFile, results: Path, grid: str | None = None,
     per_seed = {s: evaluate(cf, cells_by_seed[s], s, reading) for s in seeds}
     out = []
     for i, claim in enumerate(cf.claims):
-        res = ClaimResult(claim, {s: per_seed[s][i] for s in seeds}, reading, cf.experiments)
+        res = ClaimResult(claim, {s: per_seed[s][i] for s in seeds}, reading, cf.experiments,
+                          tier=cf.tier)
         res.problems = compare(res)
         out.append(res)
     return Check(cf, grid, tuple(seeds), out)
@@ -443,7 +487,8 @@ def under_readings(cf: ClaimsFile, results: Path,
 
 def record(check_: Check, path: Path | None = None) -> Path:
     """Write each claim's verdict, and per seed its verdicts, estimates and CIs, into the claims
-    file (``[claim.recorded]``), keeping everything else of the file as it is."""
+    file (``[claim.recorded]``, or ``[claim.recorded_quick]`` for the quick budget), keeping
+    everything else of the file as it is."""
     import tomlkit
 
     from bench import atomic, meta
@@ -473,14 +518,16 @@ def record(check_: Check, path: Path | None = None) -> Path:
             t["high"] = [float(p.high) for p in v.parts]
             seeds.append(t)
         rec["seeds"] = seeds
-        table["recorded"] = rec
+        table[cf.recorded_key] = rec
     stamp = tomlkit.table()
     stamp["date"] = dt.datetime.now(dt.timezone.utc).date().isoformat()
     stamp["commit"] = meta.git_commit() or "unknown"
     stamp["grid"] = check_.grid
-    doc["recorded"] = stamp
+    stamp["experiments"] = cf.experiments or 0
+    stamp["seeds"] = list(cf.seeds)
+    doc[cf.recorded_key] = stamp
     atomic.write_text(path, tomlkit.dumps(doc))
-    load_claims(cf.paper, path)  # what was written reads back
+    load_claims(cf.paper, path, cf.tier)  # what was written reads back
     return path
 
 
@@ -614,9 +661,9 @@ def stored_seeds(cf: ClaimsFile, results: Path, grid: str | None = None) -> tupl
     return tuple(have) if have else (None,)
 
 
-def for_grid(grid_name: str) -> list[ClaimsFile]:
-    """The built-in claims files that check ``grid_name``."""
-    return [cf for cf in (load_claims(p) for p in papers()) if cf.grid == grid_name]
+def for_grid(grid_name: str, tier: str = "full") -> list[ClaimsFile]:
+    """The built-in claims files that check ``grid_name`` (under budget ``tier``)."""
+    return [cf for cf in (load_claims(p, tier=tier) for p in papers()) if cf.grid == grid_name]
 
 
 def runs_for(grid: Any, claims_files: list[ClaimsFile]) -> list[Any]:

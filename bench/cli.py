@@ -83,6 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--claims", action="store_true",
                    help="run what the grid's paper claims need: every base seed of its claims "
                         "file, with the claims file's number of experiments")
+    r.add_argument("--quick", action="store_true",
+                   help="with --claims: the claims file's quick budget (what the test suite runs)")
     r.add_argument("--progress", choices=("auto", "bar", "lines", "none"), default="auto")
     r.add_argument("--log", choices=("all", "final", "none"), default="all",
                    help="viewer logs (.rrd, .mcap) per job: every trial (all, the default), the "
@@ -142,6 +144,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "recorded expectations")
     c.add_argument("--claims-file", default=None, metavar="PATH",
                    help="use this claims file for PAPER (default: the paper folder's)")
+    c.add_argument("--quick", action="store_true",
+                   help="the claims file's quick budget ([quick]: the paper-claims suite's "
+                        "experiments and seeds) and its recorded verdicts")
     rp = sub.add_parser("report", help="an HTML + Markdown report of a grid's stored results")
     rp.add_argument("results", help="the results folder (as given to run --out)")
     rp.add_argument("--grid", default=None,
@@ -180,12 +185,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.scheduler and args.executor != "dask":
         raise RewardlabError("--scheduler needs --executor dask", "add --executor dask")
     runs = [grid]
+    if args.quick and not args.claims:
+        raise RewardlabError("--quick goes with --claims", "add --claims")
     if args.claims:
         from bench import claims
         if args.seed is not None or args.experiments is not None:
             raise RewardlabError("--claims sets the base seeds and experiments itself",
                                  "drop --seed/--experiments, or drop --claims")
-        papers = claims.for_grid(grid.name)
+        papers = claims.for_grid(grid.name, "quick" if args.quick else "full")
         if not papers:
             raise RewardlabError(f"no claims file checks grid '{grid.name}'",
                                  f"papers with claims: {', '.join(claims.papers())}")
@@ -301,17 +308,18 @@ def cmd_claims(args: argparse.Namespace) -> int:
     results = Path(args.results)
     path = Path(args.claims_file) if args.claims_file else None
     seeds = tuple(args.seed) if args.seed else None
+    tier = "quick" if args.quick else "full"
     if args.by is not None:
         from bench import ablation
-        cf = claims.load_claims(args.paper, path)
+        cf = claims.load_claims(args.paper, path, tier)
         rows = ablation.claims_by_axis(cf, results, args.grid or cf.grid, args.by)
         print(ablation.table(rows, args.by))
         return 0
     if args.readings:
-        cf = claims.load_claims(args.paper, path)
+        cf = claims.load_claims(args.paper, path, tier)
         print(claims.readings_table(claims.under_readings(cf, results, seeds), cf))
         return 0
-    check = claims.check(args.paper, results, args.grid, seeds, claims_file=path)
+    check = claims.check(args.paper, results, args.grid, seeds, claims_file=path, tier=tier)
     if args.sizes:
         print(claims.sizes_table(check))
         return 0
@@ -327,7 +335,7 @@ def cmd_claims(args: argparse.Namespace) -> int:
         ids = [r.claim.id for r in check.results if not r.as_recorded]
         print(f"rewardlab: {len(ids)} claim(s) not as recorded ({', '.join(ids)}): see "
               f"'as recorded' above; if the change is intended, rewardlab claims {args.paper} "
-              "--record", file=sys.stderr)
+              f"{'--quick ' if args.quick else ''}--record", file=sys.stderr)
         return 1
     return 0
 

@@ -379,3 +379,36 @@ def test_typed_statuses_are_refused(tmp_path):
                                              'parameters', 1))
     with pytest.raises(claims.ClaimsError, match="Statuses are no longer typed"):
         claims.load_claims("engel2014", path)
+
+
+def test_the_quick_budget_is_recorded_on_its_own(tmp_path):
+    head = HEAD.replace("[reading]", "[quick]\nexperiments = 20\nseeds = [2014]\n[reading]")
+    cf = claims_file(tmp_path, claim("T3", "within", "steady_state_error", Q, paper=0.1416,
+                                     tolerance=0.5), head=head)
+    quick = claims.load_claims("engel2014", cf.path, tier="quick")
+    assert (quick.experiments, quick.seeds, quick.recorded_key) == (20, (2014,),
+                                                                   "recorded_quick")
+    # 40 experiments stored, the quick budget reads the first 20
+    near = arm("quadratic", 0.14 + rng.normal(0, 0.01, 40))
+    chk = claims.check_loaded(quick, tmp_path, cells_by_seed={2014: [near]})
+    assert chk.results[0].by_seed[2014].n == 20
+    assert "--quick --record" in chk.results[0].problems[0]
+    claims.record(chk)
+    full = claims.load_claims("engel2014", cf.path)
+    assert full.claims[0].recorded is None  # the full budget's verdicts are not the quick's
+    quick = claims.load_claims("engel2014", cf.path, tier="quick")
+    assert quick.claims[0].recorded["verdict"] == REPRODUCES
+    assert quick.claims[0].recorded["experiments"] == 20
+    assert claims.check_loaded(quick, tmp_path, cells_by_seed={2014: [near]}).results[0] \
+        .as_recorded
+    # a budget the file does not define, or a malformed one, is a one-line error
+    with pytest.raises(claims.ClaimsError, match="unknown claims budget"):
+        claims.load_claims("engel2014", cf.path, tier="huge")
+    bad = tmp_path / "bad.toml"
+    bad.write_text(cf.path.read_text().replace("seeds = [2014]\n", "seed = [2014]\n", 1))
+    with pytest.raises(claims.ClaimsError, match=r"\[quick\] takes experiments and seeds"):
+        claims.load_claims("engel2014", bad)
+    with pytest.raises(claims.ClaimsError, match="has no \\[quick\\] budget"):
+        claims.load_claims("engel2014", claims_file(tmp_path, claim(
+            "T3", "within", "steady_state_error", Q, paper=0.1416, tolerance=0.5)).path,
+            tier="quick")

@@ -8,6 +8,8 @@
   reproduce fails the suite until it is re-recorded.
 """
 
+import os
+
 import pytest
 
 from bench import claims
@@ -16,7 +18,8 @@ from bench.verdicts import REPRODUCES
 
 def claim_params(paper: str) -> list:
     params = []
-    for claim in claims.load_claims(paper).claims:
+    tier = os.environ.get("REWARDLAB_CLAIMS_TIER", "quick").strip() or "quick"
+    for claim in claims.load_claims(paper, tier=tier).claims:
         marks = [pytest.mark.claims]
         recorded = (claim.recorded or {}).get("verdict")
         params.append(pytest.param(claim.id, "as_recorded", marks=marks,
