@@ -139,9 +139,12 @@ def probe(cell: Any) -> Probe:
         reward = classes["reward"](configs["reward"], sspec, aspec)
         step = "learner"
         base, seeds = cell.base_seed, [0]
+        # as the runner does: a planning learner (needs_plant) is given the plant
+        extra = {"plant": plant} if getattr(classes["learner"], "needs_plant", False) else {}
         learner = classes["learner"](configs["learner"], ospec, aspec,
                                      generators(base, seeds, Role.LEARNER_EXPLORE),
-                                     generators(base, seeds, Role.LEARNER_INIT), reward)
+                                     generators(base, seeds, Role.LEARNER_INIT), reward,
+                                     **extra)
     except RewardlabError as err:
         raise type(err)(f"{where}: {err.problem}", err.fix) from None
     except Exception as err:  # noqa: BLE001 - a plugin's own failure, named

@@ -28,7 +28,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from bench import atomic, store
+import numpy as np
+
+from bench import atomic, metrics, store
 from bench.errors import ResultsError
 from bench.seeding import Role, generator
 from reports import cells as cell_sections
@@ -138,12 +140,71 @@ def _claims_section(paper: str, results: Path, grid: str) -> ClaimsPart:
     nav = navigation.is_navigation(cf)
     heading = ("Claims (the thresholds are ours: the paper gives no numbers)" if nav
                else "Claims (Tables 2 and 3 beside ours)")
+    markdown, html_ = "\n".join(_claims_markdown(check)), _claims_html(check)
+    reference = _oracle_reference(results, grid, check, cells_by_seed[seeds[0]]) \
+        if not nav else None
+    if reference is not None:
+        markdown += "\n\n" + reference[0]
+        html_ += reference[1]
     intro = (f"Experiments {cf.experiments}, reading {claims.reading_text(cf.reading)}, base "
              f"seeds {', '.join(str(s) for s in seeds)}.")
     return ClaimsPart(paper=cf.paper, title=cf.title, navigation=nav, heading=heading,
                       note=" ".join(x for x in (NAV_NOTE if nav else "", intro) if x),
-                      markdown="\n".join(_claims_markdown(check)), html=_claims_html(check),
+                      markdown=markdown, html=html_,
                       check=check, seed=seeds[0], cells=cells_by_seed[seeds[0]])
+
+
+ORACLE_GRID = "{grid}-oracle"
+"""The optimal-control reference of an arm paper's grid (``rewardlab run engel2014-oracle``)."""
+
+
+def _oracle_reference(results: Path, grid: str, check: claims.Check,
+                      cells: list[Any]) -> tuple[str, str] | None:
+    """The oracle row beside Tables 2 and 3: per reward, the paper's steady-state error, ours
+    (the T3 claim's estimate and CI under the first base seed) and the optimal-control oracle's
+    (``learners/oracle.py``, stored under ``<grid>-oracle``), with the greedy trial's return of
+    both. None when no oracle results are stored beside the grid's."""
+    oracle_grid = ORACLE_GRID.format(grid=grid)
+    if not (Path(results) / oracle_grid / "index.json").is_file():
+        return None
+    oracle = {}
+    for entry in store.read_index(results, oracle_grid):
+        folder = store.grid_dir(results, oracle_grid) / entry["key"]
+        doc = store.read_cell(folder)["document"]
+        traj = store.load_trajectories(folder)
+        target = float(doc["reward"]["config"]["target"][0])
+        sse = metrics.steady_state_error(traj.states[:, -1, :, 0], target)
+        oracle[doc["reward"]["name"]] = (float(np.nanmean(sse)),
+                                         float(np.nanmean(traj.returns[:, -1])))
+    seed = check.seeds[0]
+    by_id = {r.claim.id: r for r in check.results}
+    ours_return = {c.document["reward"]["name"]: float(np.nanmean(c.returns[:, -1]))
+                   for c in cells if getattr(c, "returns", None) is not None}
+    rows = [("reward", "paper Table 3 SSE", f"MLAC SSE (seed {seed}, 95 % CI)",
+             "oracle SSE", "MLAC greedy return (mean)", "oracle return",
+             "paper Table 2 rise / settling")]
+    order = [r.claim.id for r in check.results]
+    for name, (o_sse, o_ret) in sorted(oracle.items(), key=lambda kv: (
+            order.index(f"T3-{kv[0]}") if f"T3-{kv[0]}" in order else len(order), kv[0])):
+        t3 = by_id.get(f"T3-{name}")
+        v = t3.by_seed[seed] if t3 is not None else None
+        t2 = [by_id[i].by_seed[seed].paper for i in (f"T2-rise-{name}", f"T2-settling-{name}")
+              if i in by_id]
+        rows.append((name, v.paper if v else "n.a.", f"{v.ours} {v.ci}" if v else "n.a.",
+                     f"{o_sse:.2e} rad", f"{ours_return.get(name, float('nan')):.2f}",
+                     f"{o_ret:.2f}", " / ".join(t2) if t2 else "n.a."))
+    why = ("Optimal-control reference (`learners/oracle.py`, grid "
+           f"`{oracle_grid}`: modified policy iteration on a fine state grid, the plant's own "
+           "step and the reward plugin, gamma of the grid; it does not learn, so Table 2's "
+           "learning-curve times do not apply to it). Where the oracle's steady-state error is "
+           "near zero, a learner's steady-state error under that reward is a property of the "
+           "learner, not of the reward.")
+    md = "\n".join(["### Optimal-control reference", "", why, "", claims._md_table(rows)])
+    e = html.escape
+    body = "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in rows[1:])
+    head = "".join(f"<th>{e(c)}</th>" for c in rows[0])
+    return md, (f"<h3>Optimal-control reference</h3><p>{e(why)}</p><table><tr>{head}</tr>"
+                f"{body}</table>")
 
 
 # ---------------------------------------------------------------- grid choice

@@ -130,3 +130,29 @@ def test_engel_report_still_builds_without_navigation_figures(tmp_path):
     md = (tmp_path / "rep" / "report.md").read_text()
     assert "Tables 2 and 3 beside ours" in md and "thresholds are ours" not in md
     assert not any(v.error for v in res["check"].verdicts)
+    assert "Optimal-control reference" not in md  # no oracle results stored
+
+
+def test_engel_report_shows_the_oracle_row_beside_tables_2_and_3(tmp_path, monkeypatch):
+    monkeypatch.setenv("REWARDLAB_ORACLE_CACHE", str(tmp_path / "cache"))
+    engel = (Path(__file__).parents[2] / "bench" / "papers" / "engel2014" / "grid.toml")
+    text = re.sub(r'name = "mlac".*', 'name = "random"', engel.read_text())
+    text = re.sub(r"(?m)^trials = \d+.*", "trials = 30",
+                  re.sub(r"(?m)^experiments = \d+", "experiments = 4", text))
+    (tmp_path / "engel.toml").write_text(text)
+    oracle = (Path(__file__).parents[2] / "bench" / "papers" / "engel2014-oracle" / "grid.toml")
+    # the contract checker's coarse grid: a few seconds per reward
+    coarse = ('name = "oracle"\npoints = [24, 25]\nactions = 9\nsearch_actions = 9\n'
+              'refine = 4\ntolerance = 1e-6')
+    (tmp_path / "oracle.toml").write_text(oracle.read_text().replace('name = "oracle"', coarse))
+    out = tmp_path / "results"
+    for g in ("engel.toml", "oracle.toml"):
+        run_grid(Grid.load(tmp_path / g), out, workers=1, progress="none", log="none")
+    report.build(out, "engel2014", tmp_path / "rep")
+    md = (tmp_path / "rep" / "report.md").read_text()
+    section = md.split("### Optimal-control reference", 1)[1].split("\n\n")
+    table = next(part for part in section if part.startswith("| reward"))
+    rows = table.splitlines()[2:]  # below the header and its rule
+    assert [r.split("|")[1].strip() for r in rows] == ["quadratic", "absolute", "sqrt"]
+    assert "0.1416" in rows[0] and "rad" in rows[0].split("|")[4]
+    assert "Optimal-control reference" in (tmp_path / "rep" / "report.html").read_text()
