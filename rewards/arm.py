@@ -102,7 +102,7 @@ class _SetPoint:
         another order than a plain loop)."""
         if type(self).name not in SHAPES or not kernels.unchanged(
                 self, _SetPoint, "error", "components", "__call__", "action_gradient") \
-                or type(self).shape is not _SHAPE_METHODS[type(self).name]:
+                or type(self).shape is not _built_in_shape(type(self)):
             return None
         n, m = self._q.size, self._p.size
         if n > 2 or m > 1:
@@ -141,8 +141,19 @@ class SquareRoot(_SetPoint):
         return np.sqrt(np.abs(e))
 
 
-_SHAPE_METHODS = {"quadratic": Quadratic.shape, "absolute": Absolute.shape,
-                  "sqrt": SquareRoot.shape}
+_SHAPE_CLASSES = {"quadratic": "Quadratic", "absolute": "Absolute", "sqrt": "SquareRoot"}
+"""The classes whose ``shape`` ``_setpoint_row`` computes, by name: naming the classes here
+(not the class objects) keeps each reward's code fingerprint (``bench.fingerprint``) to its own
+class, so an edit of one formula recomputes only the cells that use it."""
+
+
+def _built_in_shape(cls: type):
+    """The ``shape`` of the built-in class behind ``cls`` (its own or a base's), or None."""
+    want = _SHAPE_CLASSES.get(getattr(cls, "name", None))
+    for c in cls.__mro__:
+        if c.__module__ == __name__ and c.__qualname__ == want:
+            return vars(c)["shape"]
+    return None
 
 
 @numba.njit(cache=True, inline="always")

@@ -212,7 +212,8 @@ class _NavReward:
     def compiled_kernel(self) -> kernels.Kernel | None:
         """``_nav_row``'s parameters (``bench.kernels``), or None for a subclass that changes
         a formula. No components are stored (``components`` is empty)."""
-        base = type(self)._kernel_base
+        base = next((c for c in type(self).__mro__
+                     if c.__module__ == __name__ and c.__qualname__ in _KERNEL_CLASSES), None)
         if base is None or not kernels.unchanged(self, base, "parts", "terms", "components",
                                                  "__call__", "_events", "kernel_params",
                                                  *base._kernel_methods):
@@ -220,7 +221,6 @@ class _NavReward:
         return kernels.Kernel("navigation", self.kernel_params(),
                               np.array([self.KIND], dtype=np.int64))
 
-    _kernel_base: type | None = None
     _kernel_methods: tuple[str, ...] = ()
 
 
@@ -349,5 +349,6 @@ class Robotis(_NavReward):
         return {"heading_distance": out[0], "goal": out[1], "collision": out[2]}
 
 
-for _cls in (Sparse, Shaped, Robotis):
-    _cls._kernel_base = _cls
+_KERNEL_CLASSES = ("Sparse", "Shaped", "Robotis")
+"""The classes ``_nav_row`` computes, by name (not the class objects: each reward's code
+fingerprint, ``bench.fingerprint``, then covers its own class only)."""
