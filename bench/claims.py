@@ -407,12 +407,19 @@ def compare(result: ClaimResult) -> list[str]:
             problems.append(f"{cid} (seed {seed}): verdict {v.verdict}, recorded "
                             f"{r.get('verdict')}")
         names, lows, highs = r.get("parts", []), r.get("low", []), r.get("high", [])
+        recorded_estimates = r.get("estimate", [])
         for p in v.parts:
             if p.name not in names:
                 problems.append(f"{cid} (seed {seed}): part {p.name} was not recorded")
                 continue
             j = names.index(p.name)
             low, high = float(lows[j]), float(highs[j])
+            # A percentile CI of a skewed statistic (a ratio, a drift) can exclude its own
+            # point estimate: the recorded range is the CI together with the recorded estimate,
+            # so results as they were recorded are as recorded.
+            if j < len(recorded_estimates) and not math.isnan(float(recorded_estimates[j])):
+                low = min(low, float(recorded_estimates[j]))
+                high = max(high, float(recorded_estimates[j]))
             est = p.estimate
             inside = (math.isnan(est) and math.isnan(low)) or (low <= est <= high)
             if not inside:

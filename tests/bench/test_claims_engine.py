@@ -412,3 +412,28 @@ def test_the_quick_budget_is_recorded_on_its_own(tmp_path):
         claims.load_claims("engel2014", claims_file(tmp_path, claim(
             "T3", "within", "steady_state_error", Q, paper=0.1416, tolerance=0.5)).path,
             tier="quick")
+
+
+def test_an_estimate_outside_its_own_ci_is_as_recorded_when_unchanged(tmp_path):
+    """A percentile CI of a skewed statistic may exclude the point estimate (seen on
+    N2-settled-sparse: 0.0018, CI [0.0039, 0.33]); re-reading the recorded results must still
+    be as recorded, and a moved estimate outside the CI and the recorded estimate is not."""
+    cf = claims_file(tmp_path, claim("T3", "within", "steady_state_error", Q, paper=0.1416,
+                                     tolerance=0.5))
+    c = cf.claims[0]
+    band = tolerance_band(0.1416, 0.5)
+
+    def result(estimate):
+        part = Part("mean", estimate, 0.0039, 0.33, band, 120)
+        v = claims.Verdict(c, 2014, [part], INCONCLUSIVE, None, "0.1416")
+        return claims.ClaimResult(dataclasses.replace(c, recorded=recorded), {2014: v},
+                                  cf.reading, cf.experiments)
+
+    recorded = {"verdict": INCONCLUSIVE, "experiments": cf.experiments,
+                "reading": claims.reading_text(cf.reading),
+                "seeds": [{"seed": 2014, "verdict": INCONCLUSIVE, "n": 120, "parts": ["mean"],
+                           "estimate": [0.0018], "low": [0.0039], "high": [0.33]}]}
+    assert claims.compare(result(0.0018)) == []
+    assert claims.compare(result(0.0025)) == []  # between the estimate and the CI
+    moved = claims.compare(result(0.0010))
+    assert len(moved) == 1 and "left its recorded CI" in moved[0]
