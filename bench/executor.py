@@ -176,9 +176,10 @@ def check_out(out: Path) -> None:
             return
 
 
-def prepare(grid: Grid, out: Path, force: bool, cells: list[ResolvedCell] | None = None
-            ) -> tuple[list[ResolvedCell], dict[int, list[int]], dict[str, int]]:
-    """Resolve and check everything; raises before anything is written."""
+def prepare(grid: Grid, out: Path, force: bool, cells: list[ResolvedCell] | None = None,
+            warn: bool = True) -> tuple[list[ResolvedCell], dict[int, list[int]], dict[str, int]]:
+    """Resolve and check everything; raises before anything is written. ``warn``: print a
+    line per damaged results file (the seed is recomputed)."""
     from bench import store  # (pyarrow) imported where used: every pool worker imports this
     cells = resolve_all(grid) if cells is None else cells
     seeds = list(range(grid.experiments))
@@ -193,7 +194,7 @@ def prepare(grid: Grid, out: Path, force: bool, cells: list[ResolvedCell] | None
             if not force:
                 scan = store.scan_seeds(folder, verify=True)
                 done = scan.complete
-                for path, why in scan.damaged:
+                for path, why in scan.damaged if warn else ():
                     print(f"rewardlab: warning: results file {path} is damaged ({why}); "
                           f"recomputing its seed", file=sys.stderr)
         if force:
@@ -228,7 +229,8 @@ def run_grid(grid: Grid, out: Path, workers: int | None = None, force: bool = Fa
     cells = resolve_all(grid)
     probes = validate.check_plugins(cells)
     validate.check_memory_early(cells, probes, grid.experiments, limit)
-    cells, missing, skipped = prepare(grid, out, force, cells)
+    # damaged files are reported once, by the pass under the lock (a damaged file needs writing)
+    cells, missing, skipped = prepare(grid, out, force, cells, warn=False)
     validate.check_memory(cells, probes, plan(missing, workers), workers, limit)
     if not _needs_writing(grid, out, cells, missing, log_options):
         # complete and intact: write nothing (not even index.json), take no lock

@@ -83,7 +83,7 @@ def test_read_only_complete_folder_is_readable_by_every_command(cli, grids, refe
         res = cli("run", grids / "engel.toml", "--out", ro, *RUN)
         assert res.returncode == 0, res.stderr
         assert "nothing to compute" in res.stdout and res.stderr == ""
-        res = cli("claims", "engel2014", "--results", ro)
+        res = cli("claims", "engel2014", "--results", ro, "--seed", "7")
         assert res.returncode in (0, 1) and "Traceback" not in res.stderr, res.stderr
         assert "T3-quadratic" in res.stdout
         res = cli("report", ro, "--paper", "engel2014", "-o", tmp_path / "report")
