@@ -110,7 +110,9 @@ def test_workers_die_with_the_parent(cli, tmp_path, sig, code, line):
             os.killpg(proc.pid, sig)
         else:
             os.kill(proc.pid, sig)
-        _, stderr = proc.communicate(timeout=60)
+        # bounded; generous because a worker inside a numba compile or a C call takes the
+        # signal only when it returns (the CI run once needed more than 60 s here)
+        _, stderr = proc.communicate(timeout=180)
     finally:
         proc.kill()
     assert proc.returncode == code, stderr
@@ -137,7 +139,9 @@ def test_interrupt_while_a_recording_is_written(cli, grids, reference, tmp_path)
         kids = children(proc.pid)
         assert writer in kids and len(kids) >= 2  # the writer and a worker at least
         os.killpg(proc.pid, signal.SIGINT)
-        _, stderr = proc.communicate(timeout=60)
+        # bounded; generous because a worker inside a numba compile or a C call takes the
+        # signal only when it returns (the CI run once needed more than 60 s here)
+        _, stderr = proc.communicate(timeout=180)
     finally:
         proc.kill()
     assert proc.returncode == 130
@@ -146,7 +150,7 @@ def test_interrupt_while_a_recording_is_written(cli, grids, reference, tmp_path)
     assert wait_gone(kids, 15) == [], "a child outlived its parent"
     assert not list(out.rglob("*.tmp")), "the interrupted write left its temporary file"
     assert_complete(out)
-    res = cli(*args)
+    res = cli(*args, timeout=240)  # one worker for the whole rest of the grid (CI: ~60 s)
     assert res.returncode == 0 and res.stderr == "", res.stderr
     assert data_files(out) == data_files(reference)
     assert assert_complete(out) == assert_complete(reference)

@@ -30,7 +30,9 @@ def test_every_environment_passes_gymnasiums_checker(env_id):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         check_env(env.unwrapped)
-    other = [str(w.message) for w in caught if not any(a in str(w.message) for a in ADVICE)]
+    # ResourceWarnings are other tests' garbage collected here (a Popen, a file), not the env's
+    other = [str(w.message) for w in caught if not issubclass(w.category, ResourceWarning)
+             and not any(a in str(w.message) for a in ADVICE)]
     assert not other, other
     assert env.spec.max_episode_steps == Grid.load(gymenv.ENVS[env_id.split("/")[1]][0]).steps
 
