@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -85,10 +86,22 @@ class CLI:
             pytest.fail(f"rewardlab {' '.join(map(str, args))} hung (> {timeout} s): "
                         f"{(err.stderr or b'')[-2000:]!r}")
 
-    def popen(self, *args: str, env: dict[str, str] | None = None, **kwargs) -> subprocess.Popen:
+    def popen(self, *args: str, env: dict[str, str] | None = None, terminal: bool = False,
+              **kwargs) -> subprocess.Popen:
+        """``terminal``: start it as a shell in a terminal would, with Ctrl-C (SIGINT) at its
+        default action. A test runner started in the background of a shell without job
+        control (as a CI job may be) inherits SIGINT *ignored*, and rewardlab rightly keeps an
+        inherited ignore (like any program run under ``nohup`` or ``cmd &``): a Ctrl-C test
+        would then see a run that never stops."""
+        if terminal:
+            kwargs["preexec_fn"] = _default_sigint
         return subprocess.Popen([sys.executable, "-m", "bench", *map(str, args)], cwd=ROOT,
                                 env={**self.env, **(env or {})}, stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True, **kwargs)
+
+
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 @pytest.fixture(scope="session")

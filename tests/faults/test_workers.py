@@ -101,7 +101,7 @@ def test_workers_die_with_the_parent(cli, tmp_path, sig, code, line):
     marks.mkdir()
     proc = cli.popen("run", grid, "--out", out, "--workers", "2", "--progress", "none",
                      "--log", "none", env={**SLOW, "FAULTS_MARK_DIR": str(marks)},
-                     start_new_session=True)
+                     start_new_session=True, terminal=True)
     try:
         wait_for(lambda: len(list(marks.iterdir())) >= 2, 90, proc, "two workers computing")
         kids = children(proc.pid)
@@ -124,10 +124,6 @@ def test_workers_die_with_the_parent(cli, tmp_path, sig, code, line):
     assert_complete(out, leftovers=sig == signal.SIGKILL)
 
 
-@pytest.mark.xfail(strict=False, reason="fails on CI's clean clone (2 runs of 2, 2026-12-16: "
-                   "the interrupted run did not stop within the bound the first time; the "
-                   "second failure's detail was not read yet), passes on a warm machine: an "
-                   "open defect reported on the fault-tolerance issue, not a pass")
 def test_interrupt_while_a_recording_is_written(cli, grids, reference, tmp_path):
     """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) while the Rerun
     writer is in the middle of a file: one line, no traceback (no Rerun __del__ noise), no
@@ -136,7 +132,7 @@ def test_interrupt_while_a_recording_is_written(cli, grids, reference, tmp_path)
     marker, out = tmp_path / "paused", tmp_path / "out"
     args = ("run", grids / "engel.toml", "--out", out, "--workers", "1", "--progress", "none")
     proc = cli.popen(*args, env={"REWARDLAB_TEST_PAUSE_LOG": f"rrd:{marker}"},
-                     start_new_session=True)
+                     start_new_session=True, terminal=True)
     try:
         wait_for(marker.exists, 90, proc, "the Rerun writer pausing in a file")
         writer = int(marker.read_text())
@@ -148,7 +144,7 @@ def test_interrupt_while_a_recording_is_written(cli, grids, reference, tmp_path)
         _, stderr = proc.communicate(timeout=180)
     finally:
         proc.kill()
-    assert proc.returncode == 130
+    assert proc.returncode == 130, stderr
     assert stderr.strip().splitlines() == [
         "rewardlab: interrupted; complete seeds are stored, rerun to resume"], stderr
     assert wait_gone(kids, 15) == [], "a child outlived its parent"
