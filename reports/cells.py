@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from matplotlib.collections import LineCollection
 from matplotlib.ticker import MaxNLocator
 
 from bench import metrics, stats, store
@@ -160,12 +161,25 @@ def mean_ci(values: np.ndarray, rng: np.random.Generator,
 
 def learning_band(cell: CellSummary) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per trial: mean return over the experiments that have not diverged, and its 95 %
-    bootstrap band (the rng is the cell's, drawn trial after trial)."""
+    percentile bootstrap band. The resamples draw whole experiments (a learning curve is one
+    unit) and are shared by every trial: one (R, E) count matrix times the (E, T) returns, so a
+    200-experiment curve costs milliseconds instead of a bootstrap call per trial. Trials with a
+    non-finite return fall back to :func:`mean_ci` of their finite values."""
     rng = cell_rng(cell)
-    rows = cell.returns[~cell.diverged]
-    T = cell.returns.shape[1]
+    rows = np.asarray(cell.returns[~cell.diverged], dtype=np.float64)
+    E, T = rows.shape
     mean, lo, hi = (np.full(T, np.nan) for _ in range(3))
-    for t in range(T):
+    finite = np.isfinite(rows).all(axis=0)
+    if E >= 2 and finite.any():
+        idx = rng.integers(0, E, size=(N_RESAMPLES, E))
+        counts = np.bincount((np.arange(N_RESAMPLES)[:, None] * E + idx).ravel(),
+                             minlength=N_RESAMPLES * E).reshape(N_RESAMPLES, E)
+        means = counts @ rows[:, finite] / E
+        mean[finite] = rows[:, finite].mean(axis=0)
+        lo[finite], hi[finite] = np.percentile(means, [2.5, 97.5], axis=0)
+    elif E == 1:
+        mean[finite] = rows[0, finite]
+    for t in np.flatnonzero(~finite):
         mean[t], lo[t], hi[t], _ = mean_ci(rows[:, t], rng)
     return mean, lo, hi
 
@@ -253,16 +267,23 @@ def _plane(ax: Any, cell: CellSummary, ok: np.ndarray) -> None:
     the unicycle's path seen from above), every experiment, start dots, the target cross."""
     names, units = cell.info["state_names"], cell.info["state_units"]
     wrap = list(cell.info.get("state_wrap", [False, False]))[:2]
-    for i, row in enumerate(cell.final_states[ok]):
+    segments, colours = [], []
+    final = cell.final_states[ok]
+    for i, row in enumerate(final):
         # a wrapped angle jumps by 2π at ±π: break the line there instead of crossing the plot
         jump = np.zeros(len(row) - 1, dtype=bool)
         for j in (0, 1):
             if j < len(wrap) and wrap[j]:
                 jump |= np.abs(np.diff(row[:, j])) > np.pi
-        cut = np.flatnonzero(jump) + 1
-        ax.plot(np.insert(row[:, 0], cut, np.nan), np.insert(row[:, 1], cut, np.nan), lw=0.8,
-                color=f"C{i % 10}", alpha=0.8)
-        ax.plot(row[:1, 0], row[:1, 1], "o", ms=3, color=f"C{i % 10}")
+        for piece in np.split(row[:, :2], np.flatnonzero(jump) + 1):
+            segments.append(piece)
+            colours.append(f"C{i % 10}")
+    if segments:  # one collection for every experiment: a Line2D each is slow to draw
+        ax.add_collection(LineCollection(segments, colors=colours, linewidths=0.8, alpha=0.8),
+                          autolim=True)
+        ax.scatter(final[:, 0, 0], final[:, 0, 1], s=9,
+                   c=[f"C{i % 10}" for i in range(len(final))], zorder=3)
+        ax.autoscale_view()
     target = _target(cell)
     if target is not None:
         ax.plot([target[0]], [target[1]], "kx", ms=9, mew=2, label="reward target")
@@ -272,6 +293,19 @@ def _plane(ax: Any, cell: CellSummary, ok: np.ndarray) -> None:
     ax.set_xlabel(f"{names[0]} [{units[0]}]")
     ax.set_ylabel(f"{names[1]} [{units[1]}]")
     ax.set_title(f"final trial: {names[1]} against {names[0]}")
+
+
+def _lines(ax: Any, x: np.ndarray, rows: np.ndarray, step: bool = False) -> None:
+    """Every row of ``rows`` (E, len) against ``x`` as one grey collection: one artist for
+    all experiments (a Line2D per experiment made a 200-experiment cell take 13 s to draw).
+    ``step``: a zero-order hold, each value held until the next sample (``len(x) = len + 1``)."""
+    if rows.size == 0:
+        return
+    if step:
+        x, rows = np.repeat(x, 2)[1:-1], np.repeat(rows, 2, axis=1)
+    segments = np.stack([np.broadcast_to(x, rows.shape), rows], axis=-1)
+    ax.add_collection(LineCollection(segments, colors="0.7", linewidths=0.7), autolim=True)
+    ax.autoscale_view()
 
 
 def cell_figure(cell: CellSummary, path: Path) -> str:
@@ -328,8 +362,7 @@ def cell_figure(cell: CellSummary, path: Path) -> str:
         median = int(np.argsort(end)[(E - 1) // 2])
     for j, col in enumerate(shown):
         ax = axes[1][j]
-        for row in final:
-            ax.plot(t, row[:, col], color="0.7", lw=0.7)
+        _lines(ax, t, final[:, :, col])
         if median is not None:
             ax.plot(t, final[median, :, col], color="C3", lw=1.8,
                     label=f"median experiment (seed {cell.seeds[ok][median]})")
@@ -341,11 +374,10 @@ def cell_figure(cell: CellSummary, path: Path) -> str:
         ax.legend(fontsize=7)
     ax = axes[1][len(shown)]
     for i, (name, unit) in enumerate(zip(anames, aunits)):
-        for row in cell.final_actions[ok]:
-            ax.step(t[:-1], row[:, i], where="post", color="0.7", lw=0.7)
+        _lines(ax, t, cell.final_actions[ok][:, :, i], step=True)
         if median is not None:
-            ax.step(t[:-1], cell.final_actions[ok][median, :, i], where="post", color="C3",
-                    lw=1.5, label=f"{name} [{unit}], median experiment")
+            ax.stairs(cell.final_actions[ok][median, :, i], t, color="C3", lw=1.5,
+                      baseline=None, zorder=3, label=f"{name} [{unit}], median experiment")
     ax.set_xlabel("time in the final trial [s]")
     ax.set_ylabel("applied action")
     ax.set_title("final trial: actions")
