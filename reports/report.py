@@ -34,6 +34,7 @@ from bench import atomic, metrics, store
 from bench.errors import ResultsError
 from bench.seeding import Role, generator
 from reports import cells as cell_sections
+from reports import sensitivity
 
 REPORTED = ("engel2014", "shaping")  # papers with figures (the nightly builds their reports)
 
@@ -275,7 +276,13 @@ def _build(results: Path, paper: str | None, out: Path, grid: str | None) -> dic
     from reports import navigation
     start = time.perf_counter()
     grid = choose_grid(results, grid, paper)
-    if paper is None:
+    extra: list[tuple[str, str, str, list[tuple[str, str]]]] = []
+    base = sensitivity.base_grid(grid)
+    if paper is None and base is not None and paper_of_grid(base) is not None:
+        analysis = sensitivity.analyse(paper_of_grid(base), results, grid)
+        figs = sensitivity.figures(analysis, out)
+        extra.append((*sensitivity.section(analysis, figs), figs))
+    elif paper is None:
         paper = paper_of_grid(grid)
     part = _claims_section(paper, results, grid) if paper else None
     summaries = cell_sections.load_cells(results, grid, part.seed if part else None)
@@ -296,14 +303,15 @@ def _build(results: Path, paper: str | None, out: Path, grid: str | None) -> dic
         per_cell.append((cell, name, cell_sections.cell_figure(cell, out / name)))
     prov = _provenance(results, grid, summaries)
     commands = _commands(results, grid, part.paper if part else None, prov)
-    md = _markdown(grid, results, part, overview, paper_figs, per_cell, prov, commands)
+    md = _markdown(grid, results, part, overview, paper_figs, per_cell, prov, commands, extra)
     atomic.write_text(out / "report.md", md)
     atomic.write_text(out / "report.html", _html(grid, results, part, overview, paper_figs,
-                                                 per_cell, prov, commands, out))
+                                                 per_cell, prov, commands, out, extra))
     if part is not None:
         atomic.write_text(out / "claims.json",
                           json.dumps(claims.as_json(part.check), indent=2) + "\n")
-    figures = [f for f, _ in overview] + [f for f, _ in paper_figs] + [f for _, f, _ in per_cell]
+    figures = ([f for f, _ in overview] + [f for f, _ in paper_figs]
+               + [f for *_, figs in extra for f, _ in figs] + [f for _, f, _ in per_cell])
     return {"out": out, "grid": grid, "paper": part.paper if part else None,
             "figures": figures, "check": part.check if part else None,
             "seconds": time.perf_counter() - start}
@@ -437,7 +445,8 @@ def _title(grid: str, part: ClaimsPart | None) -> str:
     return f"{part.title} (grid {grid})" if part else f"rewardlab report: grid {grid}"
 
 
-def _markdown(grid, results, part, overview, paper_figs, per_cell, prov, commands) -> str:
+def _markdown(grid, results, part, overview, paper_figs, per_cell, prov, commands,
+              extra=()) -> str:
     lines = [f"# {_title(grid, part)}", "",
              f"Grid `{grid}`, results `{results}`: {len(per_cell)} cells x "
              f"{prov['experiments']} experiments x {prov['trials']} trials x {prov['steps']} "
@@ -446,6 +455,10 @@ def _markdown(grid, results, part, overview, paper_figs, per_cell, prov, command
         lines += [f"## {part.heading}", ""]
         lines += [part.note, ""] if part.note else []
         lines += [part.markdown, ""]
+    for heading, md, _, figs in extra:
+        lines += [f"## {heading}", "", md, ""]
+        for name, caption in figs:
+            lines += [f"![{name}]({name})", "", caption, ""]
     lines += ["## Figures", ""]
     for name, caption in overview + paper_figs:
         lines += [f"![{name}]({name})", "", caption, ""]
@@ -464,7 +477,8 @@ def _markdown(grid, results, part, overview, paper_figs, per_cell, prov, command
     return "\n".join(lines)
 
 
-def _html(grid, results, part, overview, paper_figs, per_cell, prov, commands, out) -> str:
+def _html(grid, results, part, overview, paper_figs, per_cell, prov, commands, out,
+          extra=()) -> str:
     e = html.escape
 
     def figure(name: str, caption: str) -> str:
@@ -480,6 +494,8 @@ def _html(grid, results, part, overview, paper_figs, per_cell, prov, commands, o
     if part is not None:
         claims_html = (f"<h2>{e(part.heading)}</h2>"
                        + (f"<p>{e(part.note)}</p>" if part.note else "") + part.html)
+    claims_html += "".join(f"<h2>{e(heading)}</h2>{body}" + "".join(figure(n, c) for n, c in figs)
+                           for heading, _, body, figs in extra)
     cells_html = "".join(
         f"<h3><code>{e(cell.key)}</code> {e(cell.label)}</h3>{figure(name, caption)}"
         + "".join(f"<p>{e(title)}</p>{table(rows)}" for title, rows in _tables(cell))
