@@ -22,8 +22,10 @@ it: wall time, experiment-steps per second per core, and the peak memory of the 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
@@ -215,6 +217,37 @@ def time_grid(grid: str, workers: int | None, log: str) -> dict[str, float]:
             "peak_rss": peak, "bytes": size}
 
 
+BEGIN = "<!-- begin: written by python -m bench.perf --profile --write; do not edit -->"
+END = "<!-- end of the generated block -->"
+
+
+def write_block(path: Path, text: str) -> None:
+    """Replace the generated block of ``path`` (between :data:`BEGIN` and :data:`END`) with
+    ``text``, the machine it was measured on and when; the rest of the file is prose. Measured
+    numbers are written by this command only, never typed in."""
+    import datetime
+    import platform
+    import subprocess
+    from bench import atomic
+    doc = path.read_text()
+    if BEGIN not in doc or END not in doc:
+        raise SystemExit(f"python -m bench.perf: error: {path} has no generated block; add the "
+                         f"lines {BEGIN} and {END} where the profile goes")
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                                text=True, cwd=Path(__file__).parent).stdout.strip()
+    except OSError:
+        commit = ""
+    load = os.getloadavg()
+    head = (f"Measured {datetime.datetime.now().strftime('%Y-%m-%d %H:%M')} on "
+            f"{platform.machine()}, {os.cpu_count()} cores, load average before the run "
+            f"{load[0]:.2f} {load[1]:.2f} {load[2]:.2f}, commit {commit or 'unknown'}:")
+    before, rest = doc.split(BEGIN, 1)
+    after = rest.split(END, 1)[1]
+    atomic.write_text(path, f"{before}{BEGIN}\n{head}\n\n```text\n{text.rstrip()}\n```\n"
+                            f"{END}{after}")
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m bench.perf",
                                      description=__doc__.split("\n")[0])
@@ -227,6 +260,10 @@ def main(argv: list[str] | None = None) -> None:
                         help="with --grid: the run's --log option")
     parser.add_argument("--profile", action="store_true",
                         help="where the time of one engel2014 cell goes (docs/performance.md)")
+    parser.add_argument("--write", type=Path, default=None, metavar="FILE",
+                        help="with --profile: also put the measured profile into FILE's "
+                             "generated block (python -m bench.perf --profile --write "
+                             "docs/performance.md)")
     args = parser.parse_args(argv)
     if args.grid:
         r = time_grid(args.grid, args.workers, args.log)
@@ -237,7 +274,17 @@ def main(argv: list[str] | None = None) -> None:
         return
     if args.profile:
         from bench.profile import main as profile_main
-        profile_main(args.batch)
+        if args.write is None:
+            profile_main(args.batch)
+            return
+        import contextlib
+        import io
+        buf = io.StringIO()
+        with contextlib.redirect_stdout(buf):
+            profile_main(args.batch)
+        print(buf.getvalue(), end="")
+        write_block(args.write, buf.getvalue())
+        print(f"written into {args.write}")
         return
     print(f"B = {args.batch}, {args.trials} timed trials of 100 steps with full memories, "
           "plant and reward included; experiment-steps/s per core (CPU time), per trial:")
