@@ -94,7 +94,10 @@ def run(storage: Path, name: str, threshold: int = THRESHOLD_PCT, select: str | 
     storage.mkdir(parents=True, exist_ok=True)
     earlier = _runs(storage)
     previous = earlier[-1] if earlier else None
+    # one process (-n 0 --dist no: the suite's own addopts spread tests over every core, and
+    # pytest-benchmark measures nothing under xdist)
     cmd = [sys.executable, "-m", "pytest", str(tests), "-q", "-p", "no:cacheprovider",
+           "-n", "0", "--dist", "no",
            "--benchmark-enable", "--benchmark-only", "--benchmark-warmup=on",
            "--benchmark-min-rounds=15", f"--benchmark-storage=file://{storage}",
            f"--benchmark-save={name}", "--benchmark-columns=min,median,max,rounds"]
