@@ -105,8 +105,11 @@ def run(storage: Path, name: str, threshold: int = THRESHOLD_PCT, select: str | 
         cmd += ["-k", select]
     if previous is not None:
         cmd += ["--benchmark-compare", f"--benchmark-compare-fail=median:{threshold}%"]
+    # not an xdist worker's environment either (the suite runs this from one): pytest-benchmark
+    # reads PYTEST_XDIST_WORKER and would disable every benchmark
+    base = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_XDIST")}
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True,
-                          env={**os.environ, **(env or {})})
+                          env={**base, **(env or {})})
     saved = next((p for p in reversed(_runs(storage)) if p not in earlier), None)
     result = PerfRun(saved, previous, returncode=proc.returncode,
                      output=proc.stdout + proc.stderr)
