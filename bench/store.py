@@ -397,8 +397,12 @@ def read_table(folder: Path, path: Path, columns: list[str] | None = None,
     checksum verification."""
     data = read_verified(folder, path, manifest)
     try:
+        # no Arrow thread pool: a seed's file is small, and Arrow's reader threads still alive
+        # at interpreter exit can abort the process ("terminate called without an active
+        # exception", SIGABRT; apache/arrow#34314), which CI once saw after a clean exit 2
         return pq.read_table(pa.BufferReader(data), columns=columns,
-                             page_checksum_verification=True)
+                             page_checksum_verification=True, use_threads=False,
+                             pre_buffer=False)
     except Exception:
         raise ResultsError(f"results file {path} is corrupt (not readable Parquet)",
                            "rerun the grid (rewardlab run) to recompute it") from None

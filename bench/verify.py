@@ -55,7 +55,8 @@ def _check_structure(path: Path) -> str | None:
     if path.suffix == ".parquet":
         import pyarrow.parquet as pq
         try:
-            pq.read_table(path, page_checksum_verification=True)
+            pq.read_table(path, page_checksum_verification=True, use_threads=False,
+                          pre_buffer=False)  # no Arrow threads: see bench/store.read_table
         except Exception as err:  # noqa: BLE001 - any decoder failure is damage
             return f"not readable Parquet ({type(err).__name__})"
     elif path.suffix == ".mcap":
