@@ -278,8 +278,9 @@ def _build(results: Path, paper: str | None, out: Path, grid: str | None) -> dic
     grid = choose_grid(results, grid, paper)
     extra: list[tuple[str, str, str, list[tuple[str, str]]]] = []
     base = sensitivity.base_grid(grid)
-    if paper is None and base is not None and paper_of_grid(base) is not None:
-        analysis = sensitivity.analyse(paper_of_grid(base), results, grid)
+    varied = paper_of_grid(base) if paper is None and base is not None else None
+    if varied is not None:
+        analysis = sensitivity.analyse(varied, results, grid)
         figs = sensitivity.figures(analysis, out)
         extra.append((*sensitivity.section(analysis, figs), figs))
     elif paper is None:

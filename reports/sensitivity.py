@@ -64,12 +64,6 @@ class Change:
         except (TypeError, ValueError):
             return "higher"
 
-    @property
-    def short(self) -> str:
-        name = (self.parameter or "").split(".")[-1]
-        return f"{name} {self.value:g}" if isinstance(self.value, (int, float)) else \
-            f"{name} {self.value}"
-
 
 @dataclasses.dataclass
 class Analysis:
