@@ -30,7 +30,7 @@ from rewards.arm import _setpoint_row
 
 
 @njit(cache=True)
-def _queries(XT, Y, n, pts, W, wrap, robust, misfit, K, reps):  # pragma: no cover - jit
+def _queries(XT, ix, Y, n, pts, W, wrap, robust, misfit, K, reps):  # pragma: no cover - jit
     d = XT.shape[0]
     m = Y.shape[1]
     sc = _new_scratch(XT.shape[1], K, d, m)
@@ -42,14 +42,14 @@ def _queries(XT, Y, n, pts, W, wrap, robust, misfit, K, reps):  # pragma: no cov
     c = 0
     for _ in range(reps):
         for i in range(pts.shape[0]):
-            cnt, st = _query_row(XT, Y, n, pts[i], W, wrap, robust, misfit, K, y, g, nb, fit,
-                                 meas, sc)
+            cnt, st = _query_row(XT, ix, Y, n, pts[i], W, wrap, robust, misfit, K, y, g, nb,
+                                 fit, meas, sc)
             c += st
     return c
 
 
 @njit(cache=True)
-def _query_updates(XT, Y, S, Tr, n, last, pts, ys, W, wrap, robust, misfit, K, keep, gain,
+def _query_updates(XT, ix, Y, S, Tr, n, last, pts, ys, W, wrap, robust, misfit, K, keep, gain,
                    trace_decay, alpha, low, high, reps):  # pragma: no cover - jit
     d = XT.shape[0]
     m = Y.shape[1]
@@ -63,10 +63,11 @@ def _query_updates(XT, Y, S, Tr, n, last, pts, ys, W, wrap, robust, misfit, K, k
     lanes = np.empty(8)
     for _ in range(reps):
         for i in range(pts.shape[0]):
-            cnt, st = _query_row(XT, Y, n, pts[i], W, wrap, robust, misfit, K, y, g, nb, fit,
-                                 meas, sc)
-            last, n = _update_row(XT, Y, S, Tr, n, last, err, pts[i], ys[i], misfit, keep, gain,
-                                  trace_decay, alpha, low, high, y, nb, cnt, fit, meas, lanes)
+            cnt, st = _query_row(XT, ix, Y, n, pts[i], W, wrap, robust, misfit, K, y, g, nb,
+                                 fit, meas, sc)
+            last, n = _update_row(XT, ix, W, Y, S, Tr, n, last, err, pts[i], ys[i], misfit, keep,
+                                  gain, trace_decay, alpha, low, high, y, nb, cnt, fit, meas,
+                                  lanes)
     return n
 
 
@@ -100,7 +101,7 @@ def _best(fn, *args, repeat: int = 7) -> float:
 
 def _llr_args(llr):
     s = llr.spec
-    return (llr.XT[0], llr.Y[0], int(llr.fill[0]), llr._W, llr._wrap, llr._robust,
+    return (llr.XT[0], llr.IX[0], llr.Y[0], int(llr.fill[0]), llr._W, llr._wrap, llr._robust,
             llr._misfit, int(s.neighbours))
 
 
@@ -128,7 +129,7 @@ def components(reps: int = 5) -> list[tuple[str, float]]:
     for name, llr, pts in (("actor", learner.actor, xs), ("critic", learner.critic, xs),
                            ("process model", learner.model, np.column_stack([xs, us]))):
         pts = np.ascontiguousarray(pts)
-        q = _best(_queries, *_llr_args(llr)[:3], pts, *_llr_args(llr)[3:], reps)
+        q = _best(_queries, *_llr_args(llr)[:4], pts, *_llr_args(llr)[4:], reps)
         rows.append((f"LLR query, {name} (N = {llr.spec.capacity}, K = {llr.spec.neighbours})",
                      q / (reps * n_pts) * 1e6))
         ys = (np.ascontiguousarray(us) if name == "actor" else
@@ -136,9 +137,9 @@ def components(reps: int = 5) -> list[tuple[str, float]]:
         s = llr.spec
 
         def upd(llr=llr, pts=pts, ys=ys, s=s):
-            XT, Y = llr.XT[0].copy(), llr.Y[0].copy()
+            XT, ix, Y = llr.XT[0].copy(), llr.IX[0].copy(), llr.Y[0].copy()
             S, Tr = llr.score[0].copy(), llr.trace[0].copy()
-            return _query_updates(XT, Y, S, Tr, int(llr.fill[0]), int(llr.last[0]), pts, ys,
+            return _query_updates(XT, ix, Y, S, Tr, int(llr.fill[0]), int(llr.last[0]), pts, ys,
                                   llr._W, llr._wrap, llr._robust, llr._misfit,
                                   int(s.neighbours), llr._keep, llr._gain,
                                   float(s.trace_decay), float(s.alpha), llr._low, llr._high,

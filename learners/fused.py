@@ -45,8 +45,8 @@ def _clip(v, lo, hi):  # pragma: no cover - jit
 
 
 @njit(cache=True, inline="always")
-def _critic_x(XT, Y, fill, x, W, wrap, robust, misfit, K, y, g, nb, fit, meas, sc, reuse, prev,
-              prev_n, slot, prev_nb, prev_meas):  # pragma: no cover - jit
+def _critic_x(XT, ix, Y, fill, x, W, wrap, robust, misfit, K, y, g, nb, fit, meas, sc, reuse,
+              prev, prev_n, slot, prev_nb, prev_meas):  # pragma: no cover - jit
     """The critic's query at x_k: ``_requery_row`` from the previous query at x_{k+1} (its
     neighbours in prev_nb/prev_meas, its distances in ``sc``) if x_k is that point and the
     memory had a sample then, else ``_query_row``. The same results either way."""
@@ -57,11 +57,11 @@ def _critic_x(XT, Y, fill, x, W, wrap, robust, misfit, K, y, g, nb, fit, meas, s
         for t in range(min(prev_n, K)):
             nb[t] = prev_nb[t]
             meas[t] = prev_meas[t]
-        cnt, _st = _requery_row(XT, Y, fill, x, W, wrap, robust, misfit, K, y, g, nb, fit,
+        cnt, _st = _requery_row(XT, ix, Y, fill, x, W, wrap, robust, misfit, K, y, g, nb, fit,
                                 meas, sc, prev_n, slot)
     else:
-        cnt, _st = _query_row(XT, Y, fill, x, W, wrap, robust, misfit, K, y, g, nb, fit, meas,
-                              sc)
+        cnt, _st = _query_row(XT, ix, Y, fill, x, W, wrap, robust, misfit, K, y, g, nb, fit,
+                              meas, sc)
     return cnt
 
 
@@ -73,7 +73,7 @@ def _make_row_loop():
                angle, pp, rparams, rflags, A, C, M, aspec, cspec, mspec, noise, x0, explore,
                states, actions, rewards, comps, diag, diverged):  # pragma: no cover - jit
         """Row b through all trials; see the module docstring. A/C/M: (XT, Y, score, trace,
-        fill, last) of the actor, critic and model; *spec: (W, wrap, low, high, K, robust,
+        fill, last, IX) of the actor, critic and model; *spec: (W, wrap, low, high, K, robust,
         misfit, keep, gain, trace_decay, alpha); ``angle`` the plant's wrapping state columns
         (MLAC step 6). Returns the number of normals used."""
         if deps == 0:
@@ -85,6 +85,7 @@ def _make_row_loop():
         aXT, aY, aS, aT = A[0][b], A[1][b], A[2][b], A[3][b]
         cXT, cY, cS, cT = C[0][b], C[1][b], C[2][b], C[3][b]
         mXT, mY, mS, mT = M[0][b], M[1][b], M[2][b], M[3][b]
+        aIX, cIX, mIX = A[6][b], C[6][b], M[6][b]
         afill, alast = A[4][b], A[5][b]
         cfill, clast = C[4][b], C[5][b]
         mfill, mlast = M[4][b], M[5][b]
@@ -156,7 +157,7 @@ def _make_row_loop():
                 acc[i] = 0.0
             for k in range(S):
                 # ---- act (MLAC step 1) ----
-                ca, _st = _query_row(aXT, aY, afill, x, aW, awrap, aspec[5], aspec[6], aK,
+                ca, _st = _query_row(aXT, aIX, aY, afill, x, aW, awrap, aspec[5], aspec[6], aK,
                                      qa_y, qa_g, qa_nb, qa_fit, qa_meas, asc)
                 for j in range(m):
                     u_pol[j] = _clip(qa_y[j], low[j], high[j])
@@ -182,9 +183,9 @@ def _make_row_loop():
                         xu[n + j] = u[j]
                         xpol[n + j] = u_pol[j]
                     # Step 3: f̂(x_k, u_pol) and f̂(x_k, u_k).
-                    _c, _st = _query_row(mXT, mY, mfill, xpol, mW, mwrap, mspec[5], mspec[6],
+                    _c, _st = _query_row(mXT, mIX, mY, mfill, xpol, mW, mwrap, mspec[5], mspec[6],
                                          mK, qo_y, qo_g, qo_nb, qo_fit, qo_meas, msc)
-                    ck, _st = _query_row(mXT, mY, mfill, xu, mW, mwrap, mspec[5], mspec[6],
+                    ck, _st = _query_row(mXT, mIX, mY, mfill, xu, mW, mwrap, mspec[5], mspec[6],
                                          mK, qk_y, qk_g, qk_nb, qk_fit, qk_meas, msc)
                     # Step 4: saturation guard.
                     saturated = False
@@ -196,12 +197,12 @@ def _make_row_loop():
                             dfdu[j, i] = 0.0 if saturated else qo_g[n + j, i]
                     # Step 5 (critic at x_k, p, x_{k+1}; its memory is unchanged until step 9;
                     # x_k first: it may reuse the scratch's distances from x_{k+1} of step k).
-                    cx = _critic_x(cXT, cY, cfill, x, cW, cwrap, cspec[5], cspec[6], cK, qx_y,
+                    cx = _critic_x(cXT, cIX, cY, cfill, x, cW, cwrap, cspec[5], cspec[6], cK, qx_y,
                                    qx_g, qx_nb, qx_fit, qx_meas, csc, c_reuse, c_prev,
                                    c_prev_n, clast, qn_nb, qn_meas)
-                    _c, _st = _query_row(cXT, cY, cfill, qo_y, cW, cwrap, cspec[5], cspec[6],
+                    _c, _st = _query_row(cXT, cIX, cY, cfill, qo_y, cW, cwrap, cspec[5], cspec[6],
                                          cK, qp_y, qp_g, qp_nb, qp_fit, qp_meas, csc)
-                    _c, _st = _query_row(cXT, cY, cfill, xn, cW, cwrap, cspec[5], cspec[6],
+                    _c, _st = _query_row(cXT, cIX, cY, cfill, xn, cW, cwrap, cspec[5], cspec[6],
                                          cK, qn_y, qn_g, qn_nb, qn_fit, qn_meas, csc)
                     for i in range(n):
                         c_prev[i] = xn[i]
@@ -222,20 +223,20 @@ def _make_row_loop():
                         me = me + merr[i] * merr[i]
                     model_error = np.sqrt(me)
                     mlast, mfill = _update_row(
-                        mXT, mY, mS, mT, mfill, mlast, merr, xu, x_unw, mspec[6], mspec[7],
-                        mspec[8], mspec[9], mspec[10], mlow, mhigh, qk_y, qk_nb, ck, qk_fit,
-                        qk_meas, lanes)
+                        mXT, mIX, mW, mY, mS, mT, mfill, mlast, merr, xu, x_unw, mspec[6],
+                        mspec[7], mspec[8], mspec[9], mspec[10], mlow, mhigh, qk_y, qk_nb, ck,
+                        qk_fit, qk_meas, lanes)
                     # Step 7: actor update with the applied action.
                     if expl:
                         alast, afill = _update_row(
-                            aXT, aY, aS, aT, afill, alast, g, x, u, aspec[6], aspec[7],
-                            aspec[8], aspec[9], aspec[10], alow, ahigh, qa_y, qa_nb, ca,
-                            qa_fit, qa_meas, lanes)
+                            aXT, aIX, aW, aY, aS, aT, afill, alast, g, x, u, aspec[6],
+                            aspec[7], aspec[8], aspec[9], aspec[10], alow, ahigh, qa_y, qa_nb,
+                            ca, qa_fit, qa_meas, lanes)
                 else:
-                    cx = _critic_x(cXT, cY, cfill, x, cW, cwrap, cspec[5], cspec[6], cK, qx_y,
+                    cx = _critic_x(cXT, cIX, cY, cfill, x, cW, cwrap, cspec[5], cspec[6], cK, qx_y,
                                    qx_g, qx_nb, qx_fit, qx_meas, csc, c_reuse, c_prev,
                                    c_prev_n, clast, qn_nb, qn_meas)
-                    _c, _st = _query_row(cXT, cY, cfill, xn, cW, cwrap, cspec[5], cspec[6],
+                    _c, _st = _query_row(cXT, cIX, cY, cfill, xn, cW, cwrap, cspec[5], cspec[6],
                                          cK, qn_y, qn_g, qn_nb, qn_fit, qn_meas, csc)
                     for i in range(n):
                         c_prev[i] = xn[i]
@@ -246,14 +247,15 @@ def _make_row_loop():
                 err1[0] = delta
                 v1[0] = v_prev
                 clast, cfill = _update_row(
-                    cXT, cY, cS, cT, cfill, clast, err1, x, v1, cspec[6], cspec[7], cspec[8],
-                    cspec[9], cspec[10], clow, chigh, qx_y, qx_nb, cx, qx_fit, qx_meas, lanes)
+                    cXT, cIX, cW, cY, cS, cT, cfill, clast, err1, x, v1, cspec[6], cspec[7],
+                    cspec[8], cspec[9], cspec[10], clow, chigh, qx_y, qx_nb, cx, qx_fit, qx_meas,
+                    lanes)
                 if not mlac and expl:
                     for j in range(m):
                         aerr[j] = delta * du[j]
                     alast, afill = _update_row(
-                        aXT, aY, aS, aT, afill, alast, aerr, x, u, aspec[6], aspec[7],
-                        aspec[8], aspec[9], aspec[10], alow, ahigh, qa_y, qa_nb, ca,
+                        aXT, aIX, aW, aY, aS, aT, afill, alast, aerr, x, u, aspec[6],
+                        aspec[7], aspec[8], aspec[9], aspec[10], alow, ahigh, qa_y, qa_nb, ca,
                         qa_fit, qa_meas, lanes)
                 dval[0] = delta
                 dval[1] = v_prev
@@ -320,7 +322,7 @@ class ArmActorCriticTrials:
     @staticmethod
     def _llr(llr) -> tuple[tuple, tuple]:
         s = llr.spec
-        arrays = (llr.XT, llr.Y, llr.score, llr.trace, llr.fill, llr.last)
+        arrays = (llr.XT, llr.Y, llr.score, llr.trace, llr.fill, llr.last, llr.IX)
         spec = (llr._W, llr._wrap, llr._low, llr._high, int(s.neighbours), llr._robust,
                 llr._misfit, llr._keep, llr._gain, float(s.trace_decay), float(s.alpha))
         return arrays, spec

@@ -22,7 +22,8 @@ Query at q (``LLR.query``):
      last bit, and valid for queries outside (−π, π] (the critic is queried at the model's
      unwrapped prediction).
   3. The K' = min(fill, K) nearest samples, ordered by (distance, slot): ties go to the lower
-     slot.
+     slot. (Found by a scan of the memory or, for large memories of an angle and a second
+     input, through a spatial index with the same result: "Spatial index" below.)
   4. Regressors [x_i, 1]; a wrapping column becomes wrap(x_ij − q_j) and the query's coordinate
      0 there (the fit is centred on the query). Non-wrapping columns stay raw. The fit is the
      minimum-norm least-squares solution (the semantics of ``np.linalg.lstsq``: singular values
@@ -426,7 +427,9 @@ def _lstsq_rows(A, Yk, k, p, m, Aw, Rw, Vw, beta):
 def _scratch(work, iwork, N, K, d, m):
     """The scratch tuple of one row's query: views into the flat float scratch ``work``
     (``_scratch_size`` long): distances (N,), block minima, regressors A and Yk, the QR/SVD
-    work arrays, β, q'; and the integer scratch ``iwork`` (``_iscratch_size`` long)."""
+    work arrays, β, q'; the integer scratch ``iwork`` (``_iscratch_size`` long: the
+    selection's, then two flags, ``_HAVE_DIST`` and ``_HAVE_FIT``); and the neighbours' outputs
+    of the last fit (``_fit_row``'s reuse of β)."""
     p = d + 1
     kk = max(K, p)
     o1 = N
@@ -440,17 +443,24 @@ def _scratch(work, iwork, N, K, d, m):
     return (work[:o1], work[o1:o2], work[o2:o3].reshape((kk, p)),
             work[o3:o4].reshape((kk, m)), work[o4:o5].reshape((kk, p)),
             work[o5:o6].reshape((p, p)), work[o6:o7].reshape((p, p)),
-            work[o7:o8].reshape((p, m)), work[o8:o8 + d], iwork)
+            work[o7:o8].reshape((p, m)), work[o8:o8 + d], iwork,
+            work[o8 + d:o8 + d + kk * m].reshape((kk, m)))
 
 
 def _scratch_size(N: int, K: int, d: int, m: int) -> int:
     p = d + 1
     kk = max(K, p)
-    return N + (N + _BLOCK - 1) // _BLOCK + 2 * kk * p + kk * m + 2 * p * p + p * m + d
+    return N + (N + _BLOCK - 1) // _BLOCK + 2 * kk * p + 2 * kk * m + 2 * p * p + p * m + d
 
 
 def _iscratch_size(N: int) -> int:
-    return N + (N + _BLOCK - 1) // _BLOCK + 1
+    return N + (N + _BLOCK - 1) // _BLOCK + 2
+
+
+_HAVE_DIST = 1
+"""iwork[len − 1]: 1 if the scratch's distances are those of its last query (a scan)."""
+_HAVE_FIT = 2
+"""iwork[len − 2]: 1 if A, the neighbours' outputs and β in the scratch are one fit's."""
 
 
 @njit(cache=True)
@@ -458,35 +468,9 @@ def _new_scratch(N, K, d, m):
     """A fresh scratch tuple (``_scratch`` of zeroed arrays of the sizes above)."""
     p = d + 1
     kk = max(K, p)
-    size = N + (N + _BLOCK - 1) // _BLOCK + 2 * kk * p + kk * m + 2 * p * p + p * m + d
-    return _scratch(np.zeros(size), np.zeros(N + (N + _BLOCK - 1) // _BLOCK + 1,
+    size = N + (N + _BLOCK - 1) // _BLOCK + 2 * kk * p + 2 * kk * m + 2 * p * p + p * m + d
+    return _scratch(np.zeros(size), np.zeros(N + (N + _BLOCK - 1) // _BLOCK + 2,
                                              dtype=np.int64), N, K, d, m)
-
-
-@njit(cache=True)
-def _query_row(XT, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, nb, fit, meas, sc):
-    """Query one memory (inputs XT (d, N), outputs Y (N, m), n samples) at q (d,); returns
-    (count, status).
-
-    Writes output ``out_y (m,)``, gradient ``out_grad (d, m)``, and for the ``count`` neighbours
-    their slots ``nb``, local-fit values ``fit (K, m)`` and measures ``meas``; ``sc`` is the
-    scratch tuple of ``_scratch`` (made once per batch or per row run, not per query).
-    """
-    d = XT.shape[0]
-    m = Y.shape[1]
-    p = d + 1
-    dist, bmin, A, Yk, Aw, Rw, Vw, beta, qloc, iwork = sc
-    for o in range(m):
-        out_y[o] = 0.0
-        for j in range(d):
-            out_grad[j, o] = 0.0
-    if n == 0:                                            # step 1
-        return 0, EMPTY
-    # Step 2: weighted L1 distances.
-    _distances(q, XT, n, W, wrap, dist)
-    # Step 3: the K' nearest by (distance, slot).
-    kk = _select_into(dist, n, min(n, K), meas, nb, bmin, iwork)
-    return _fit_row(XT, Y, kk, q, wrap, robust, misfit, out_y, out_grad, nb, fit, meas, sc)
 
 
 @njit(cache=True, inline="always")
@@ -500,9 +484,262 @@ def _distance_one(q, XT, i, W, wrap):
     return s
 
 
+# --------------------------------------------------------------------------------------------
+# Spatial index: a grid of cells over (angle, coordinate), kept up to date by every insertion
+# --------------------------------------------------------------------------------------------
+#
+# For the actor's and critic's inputs (φ wrapped, ω not) a query need not scan all N samples.
+# The weighted inputs (W_0 φ, W_1 ω) are binned into square cells of side h = 2π W_0 / G_U: G_U
+# columns around the circle, G_V rows of ω (the outermost rows also hold everything beyond
+# them). Each cell is a doubly linked list of slots. A query visits the cells ring by ring
+# around its own (ring r: Chebyshev cell distance r, columns circular), skips a cell whose box
+# lies further from q than the K-th distance found so far, and keeps the K smallest (distance,
+# slot) pairs it meets; after ring r every sample not yet met lies at least r·h away (r whole
+# cells in between), so once the K-th distance is below that (bounds taken with a margin far
+# above rounding) no other sample can be among the K nearest or tie with the K-th: the result
+# is exactly the full scan's, distance for distance (``_distance_one``, the value the scan
+# stores) and slot for slot (``tests/learners/test_llr_index.py``). Rows with a non-finite
+# input, non-finite queries, small memories and queries whose neighbours lie beyond
+# ``_MAX_RING`` rings (sparse regions) take the full scan.
+#
+# ``ix (L,)`` int64 per row: [state, G_U, G_V, the largest ring], then the cells' first slots
+# (−1: empty), then per slot the next and previous slot of its cell's list and its cell.
+
+_IX_OFF = 0
+"""No index: every query scans (inputs not (angle, coordinate), a small memory, or a
+non-finite sample)."""
+_IX_ON = 1
+"""The index holds every one of the n samples."""
+_IX_BUILD = 2
+"""To be built from the n samples at the next query (a new or emptied memory, or one whose
+arrays were written directly: ``LLR.reindex``)."""
+_IX_HEAD = 4
+_GRID_U = 64
+"""Columns around the circle."""
+_GRID_V = 64
+"""Rows of the second input (its weighted range ±(G_V / 2)·h, beyond that the outer rows)."""
+_MAX_RING = 16
+"""A query whose neighbours lie further out (a sparse region) scans instead: the rings'
+cells would cost more than the scan."""
+_INDEX_MIN_N = 512
+"""Memories of fewer samples are scanned (the scan is then as fast)."""
+_RING_MARGIN = 1.0 - 1e-9
+_LB_SLACK = 1e-12
+"""A lower bound b (a cell's, or a ring's r·h) is used as b·_RING_MARGIN − _LB_SLACK: far
+more than the rounding of the inputs' cell coordinates and of the distances."""
+
+
+def index_size(N: int, d: int, wrap: tuple[bool, ...], weights: tuple[float, ...]) -> int:
+    """Length of one row's index (``_IX_HEAD`` only if the memory is not indexed)."""
+    if indexable(N, d, wrap, weights):
+        return _IX_HEAD + _GRID_U * _GRID_V + 3 * N
+    return _IX_HEAD
+
+
+def indexable(N: int, d: int, wrap: tuple[bool, ...], weights: tuple[float, ...]) -> bool:
+    """Whether a memory gets the spatial index: two inputs, the first an angle and the second
+    not, both weights finite and positive, and N ≥ ``_INDEX_MIN_N``."""
+    return (d == 2 and tuple(bool(w) for w in wrap) == (True, False) and N >= _INDEX_MIN_N
+            and all(np.isfinite(w) and w > 0 for w in weights))
+
+
+@njit(cache=True, inline="always")
+def _position(x0, x1, W, GU, GV):
+    """Input (x0, x1) in cell units: (column, row) coordinates, the column in [0, G_U]
+    (x0 wrapped), the row not clamped. Both inputs finite."""
+    pu = (_wrap(x0) + np.pi) * (GU / TWO_PI)
+    pv = W[1] * x1 / (W[0] * TWO_PI / GU) + (GV // 2)
+    return pu, pv
+
+
+@njit(cache=True, inline="always")
+def _clamp_cell(p, G):
+    c = np.floor(p)
+    return int(0.0 if c < 0.0 else (G - 1.0 if c > G - 1.0 else c))
+
+
+@njit(cache=True, inline="always")
+def _cell(x0, x1, W, GU, GV):
+    """The flat cell (column·G_V + row) of input (x0, x1); both finite. The outermost rows
+    hold everything beyond them."""
+    pu, pv = _position(x0, x1, W, GU, GV)
+    return _clamp_cell(pu, GU) * GV + _clamp_cell(pv, GV)
+
+
+@njit(cache=True, inline="always")
+def _unlink(ix, N, C, slot):
+    H = _IX_HEAD
+    c = ix[H + C + 2 * N + slot]
+    nx = ix[H + C + slot]
+    pv = ix[H + C + N + slot]
+    if pv >= 0:
+        ix[H + C + pv] = nx
+    else:
+        ix[H + c] = nx
+    if nx >= 0:
+        ix[H + C + N + nx] = pv
+
+
+@njit(cache=True, inline="always")
+def _link(ix, N, C, slot, c):
+    H = _IX_HEAD
+    nx = ix[H + c]
+    ix[H + C + slot] = nx
+    ix[H + C + N + slot] = -1
+    if nx >= 0:
+        ix[H + C + N + nx] = slot
+    ix[H + c] = slot
+    ix[H + C + 2 * N + slot] = c
+
+
 @njit(cache=True)
-def _requery_row(XT, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, nb, fit, meas, sc,
-                 prev_n, slot):
+def _index_build(ix, XT, n, W):
+    """Index the n samples (state ``_IX_ON``), or switch the index off if one is not finite."""
+    N = XT.shape[1]
+    GU, GV = ix[1], ix[2]
+    C = GU * GV
+    for c in range(C):
+        ix[_IX_HEAD + c] = -1
+    for i in range(n):
+        if not (np.isfinite(XT[0, i]) and np.isfinite(XT[1, i])):
+            ix[0] = _IX_OFF
+            return
+        _link(ix, N, C, i, _cell(XT[0, i], XT[1, i], W, GU, GV))
+    ix[0] = _IX_ON
+
+
+@njit(cache=True)
+def _index_insert(ix, XT, slot, replaced, W):
+    """Keep the index up to date after ``XT[:, slot]`` was written (``replaced``: the slot held
+    a sample before)."""
+    if ix[0] != _IX_ON:
+        return
+    N = XT.shape[1]
+    GU, GV = ix[1], ix[2]
+    C = GU * GV
+    if replaced:
+        _unlink(ix, N, C, slot)
+    if not (np.isfinite(XT[0, slot]) and np.isfinite(XT[1, slot])):
+        ix[0] = _IX_OFF
+        return
+    _link(ix, N, C, slot, _cell(XT[0, slot], XT[1, slot], W, GU, GV))
+
+
+@njit(cache=True, inline="always")
+def _index_usable(ix, XT, n, K, q, W):
+    """Whether this query takes the index (building it first if it is due)."""
+    if ix.shape[0] <= _IX_HEAD or ix[0] == _IX_OFF or n < _INDEX_MIN_N or n < 4 * K:
+        return False
+    if not (np.isfinite(q[0]) and np.isfinite(q[1])):
+        return False
+    if ix[0] == _IX_BUILD:
+        _index_build(ix, XT, n, W)
+    return ix[0] == _IX_ON
+
+
+@njit(cache=True, inline="always")
+def _gap(p, c, lo_open, hi_open):
+    """Distance in cell units from coordinate p to cell c's interval [c, c + 1) (extended to
+    −∞ / +∞ when ``lo_open`` / ``hi_open``: the outermost rows)."""
+    below = 0.0 if lo_open else c - p
+    above = 0.0 if hi_open else p - (c + 1.0)
+    g = below if below > above else above
+    return g if g > 0.0 else 0.0
+
+
+@njit(cache=True)
+def _index_select(ix, XT, q, W, wrap, kk, meas, nb):
+    """The kk nearest by (distance, slot) through the index (see above); returns kk, or −1 if
+    the rings would wrap around the circle (the caller then scans).
+
+    Ring by ring around q's cell; within a ring, a cell whose lower bound (the distance from
+    q to the cell's box, in the metric) exceeds the K-th distance found so far is skipped."""
+    GU, GV = ix[1], ix[2]
+    C = GU * GV
+    H = _IX_HEAD
+    h = W[0] * TWO_PI / GU
+    pu, pv = _position(q[0], q[1], W, GU, GV)
+    u0 = _clamp_cell(pu, GU)
+    v0 = _clamp_cell(pv, GV)
+    cnt = 0
+    r = 0
+    while True:
+        if r > ix[3] or 2 * r + 1 > GU:
+            return -1
+        for du in range(-r, r + 1):
+            gu = _gap(pu, u0 + du, False, False)      # the short way round: |du| < G_U / 2
+            u = u0 + du
+            u = u + GU if u < 0 else (u - GU if u >= GU else u)
+            full = du == -r or du == r
+            dv = -r
+            while dv <= r:
+                v = v0 + dv
+                if 0 <= v < GV:
+                    lb = (gu + _gap(pv, v, v == 0, v == GV - 1)) * h
+                    if cnt < kk or lb * _RING_MARGIN - _LB_SLACK <= meas[kk - 1]:
+                        i = ix[H + u * GV + v]
+                        while i >= 0:
+                            di = _distance_one(q, XT, i, W, wrap)
+                            if cnt < kk:
+                                pos = cnt
+                                cnt += 1
+                            elif di < meas[kk - 1] or (di == meas[kk - 1] and i < nb[kk - 1]):
+                                pos = kk - 1
+                            else:
+                                i = ix[H + C + i]
+                                continue
+                            while pos > 0 and (meas[pos - 1] > di
+                                               or (meas[pos - 1] == di and nb[pos - 1] > i)):
+                                meas[pos] = meas[pos - 1]
+                                nb[pos] = nb[pos - 1]
+                                pos -= 1
+                            meas[pos] = di
+                            nb[pos] = i
+                            i = ix[H + C + i]
+                dv = dv + 1 if full or dv == r else r
+        # Every sample not met lies in ring r + 1 or beyond: at least r·h away.
+        if cnt == kk and r * h * _RING_MARGIN - _LB_SLACK > meas[kk - 1]:
+            return cnt
+        r += 1
+
+
+@njit(cache=True)
+def _query_row(XT, ix, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, nb, fit, meas,
+               sc):
+    """Query one memory (inputs XT (d, N), its index ``ix``, outputs Y (N, m), n samples) at
+    q (d,); returns (count, status).
+
+    Writes output ``out_y (m,)``, gradient ``out_grad (d, m)``, and for the ``count`` neighbours
+    their slots ``nb``, local-fit values ``fit (K, m)`` and measures ``meas``; ``sc`` is the
+    scratch tuple of ``_scratch`` (made once per batch or per row run, not per query).
+    """
+    d = XT.shape[0]
+    m = Y.shape[1]
+    dist, bmin, iwork = sc[0], sc[1], sc[9]
+    for o in range(m):
+        out_y[o] = 0.0
+        for j in range(d):
+            out_grad[j, o] = 0.0
+    if n == 0:                                            # step 1
+        return 0, EMPTY
+    kk = min(n, K)
+    if _index_usable(ix, XT, n, K, q, W):                 # steps 2–3 through the index
+        c = _index_select(ix, XT, q, W, wrap, kk, meas, nb)
+        if c >= 0:
+            iwork[iwork.shape[0] - _HAVE_DIST] = 0                 # ``dist`` is not this query's
+            return _fit_row(XT, Y, c, q, wrap, robust, misfit, out_y, out_grad, nb, fit, meas,
+                            sc)
+    # Step 2: weighted L1 distances.
+    _distances(q, XT, n, W, wrap, dist)
+    # Step 3: the K' nearest by (distance, slot).
+    kk = _select_into(dist, n, kk, meas, nb, bmin, iwork)
+    iwork[iwork.shape[0] - _HAVE_DIST] = 1
+    return _fit_row(XT, Y, kk, q, wrap, robust, misfit, out_y, out_grad, nb, fit, meas, sc)
+
+
+@njit(cache=True)
+def _requery_row(XT, ix, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, nb, fit, meas,
+                 sc, prev_n, slot):
     """``_query_row`` at the point of the previous query on this scratch, after one insertion
     (into ``slot``; the memory held ``prev_n`` samples then, n now): the same results, with
     the previous distances (``sc``) and neighbour list (``nb``/``meas`` on entry, a distance-
@@ -511,25 +748,29 @@ def _requery_row(XT, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, nb, f
     Only sample ``slot`` moved, so its distance is recomputed; if it was not among the
     K' = K nearest, the new nearest are the old ones with (d_slot, slot) merged in by
     (distance, slot): every other sample still has K' samples before it. Otherwise (or while
-    K' grows, prev_n < K) the neighbours are selected afresh from the distances."""
+    K' grows, prev_n < K) the neighbours are selected afresh: from the distances, or by a
+    fresh ``_query_row`` if the query takes the index or the scratch holds no distances (the
+    previous query took the index)."""
     d = XT.shape[0]
     m = Y.shape[1]
     dist, bmin = sc[0], sc[1]
     iwork = sc[9]
-    for o in range(m):
-        out_y[o] = 0.0
-        for j in range(d):
-            out_grad[j, o] = 0.0
-    dist[slot] = _distance_one(q, XT, slot, W, wrap)
+    have_dist = iwork[iwork.shape[0] - _HAVE_DIST] == 1
+    ds = _distance_one(q, XT, slot, W, wrap)
     kk = min(n, K)
     listed = False
     if prev_n >= K:
         for t in range(kk):
             listed |= nb[t] == slot
     if prev_n < K or listed:
+        if not have_dist or _index_usable(ix, XT, n, K, q, W):
+            return _query_row(XT, ix, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, nb,
+                              fit, meas, sc)
+        dist[slot] = ds
         kk = _select_into(dist, n, kk, meas, nb, bmin, iwork)
     else:
-        ds = dist[slot]
+        if have_dist:
+            dist[slot] = ds
         if ds < meas[kk - 1] or (ds == meas[kk - 1] and slot < nb[kk - 1]):
             pos = kk - 1
             while pos > 0 and (meas[pos - 1] > ds or (meas[pos - 1] == ds and nb[pos - 1] > slot)):
@@ -538,24 +779,45 @@ def _requery_row(XT, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, nb, f
                 pos -= 1
             meas[pos] = ds
             nb[pos] = slot
+    for o in range(m):
+        out_y[o] = 0.0
+        for j in range(d):
+            out_grad[j, o] = 0.0
     return _fit_row(XT, Y, kk, q, wrap, robust, misfit, out_y, out_grad, nb, fit, meas, sc)
+
+
+@njit(cache=True, inline="always")
+def _same_bits(a, b):
+    """a and b are the same float, bit for bit (NaN never: a fit through NaN is redone)."""
+    return a == b and (a != 0.0 or np.copysign(1.0, a) == np.copysign(1.0, b))
 
 
 @njit(cache=True)
 def _fit_row(XT, Y, kk, q, wrap, robust, misfit, out_y, out_grad, nb, fit, meas, sc):
     """Query steps 4–6 given the kk nearest (``nb``, ``meas``); returns (count, status).
-    ``out_y``/``out_grad`` are zero on entry."""
+    ``out_y``/``out_grad`` are zero on entry.
+
+    β depends on the regressors A and the neighbours' outputs alone; if both equal those of
+    the last fit on this scratch bit for bit (the process model's two queries at (x, u_pol)
+    and (x, u) with the same neighbours: the centring moves the angle only), that fit's β is
+    used as it is rather than computed again (the same inputs give the same bits)."""
     d = XT.shape[0]
     m = Y.shape[1]
     p = d + 1
-    dist, bmin, A, Yk, Aw, Rw, Vw, beta, qloc, iwork = sc
+    A, Yk, Aw, Rw, Vw, beta, qloc, iwork, Y0 = (sc[2], sc[3], sc[4], sc[5], sc[6], sc[7],
+                                                sc[8], sc[9], sc[10])
+    flag = iwork.shape[0] - _HAVE_FIT
+    same = iwork[flag] == kk + 1
+    iwork[flag] = 0
     # Step 4: local (centred) regressors.
     for j in range(d):
         qloc[j] = 0.0 if wrap[j] else q[j]
     for t in range(kk):
         i = nb[t]
         for j in range(d):
-            A[t, j] = _wrap(XT[j, i] - q[j]) if wrap[j] else XT[j, i]
+            v = _wrap(XT[j, i] - q[j]) if wrap[j] else XT[j, i]
+            same = same and _same_bits(A[t, j], v)
+            A[t, j] = v
         A[t, d] = 1.0
     # Step 5: robust fallback unless q is strictly inside the neighbours' bounding box.
     if robust:
@@ -589,8 +851,13 @@ def _fit_row(XT, Y, kk, q, wrap, robust, misfit, out_y, out_grad, nb, fit, meas,
         return kk, UNDERDETERMINED
     for t in range(kk):
         for o in range(m):
-            Yk[t, o] = Y[nb[t], o]
-    _lstsq_rows(A, Yk, kk, p, m, Aw, Rw, Vw, beta)
+            v = Y[nb[t], o]
+            same = same and _same_bits(Y0[t, o], v)
+            Y0[t, o] = v
+            Yk[t, o] = v
+    if not same:
+        _lstsq_rows(A, Yk, kk, p, m, Aw, Rw, Vw, beta)
+    iwork[flag] = kk + 1
     for o in range(m):
         s = 0.0
         for j in range(d):
@@ -613,7 +880,7 @@ def _fit_row(XT, Y, kk, q, wrap, robust, misfit, out_y, out_grad, nb, fit, meas,
 
 
 @njit(cache=True)
-def _query_batch(XT, Y, fill, P, W, wrap, robust, misfit, K,
+def _query_batch(XT, IX, Y, fill, P, W, wrap, robust, misfit, K,
                  out_y, out_grad, out_nb, out_cnt, out_fit, out_meas, out_status, work, iwork):
     """``_query_row`` for every row b and every point s of ``P (S, B, d)``; the outputs are
     stacked the same way (S, B, ...). A row's S queries run back to back, while its memory is
@@ -621,7 +888,8 @@ def _query_batch(XT, Y, fill, P, W, wrap, robust, misfit, K,
     sc = _scratch(work, iwork, XT.shape[2], K, XT.shape[1], Y.shape[2])
     for b in range(XT.shape[0]):
         for s in range(P.shape[0]):
-            cnt, status = _query_row(XT[b], Y[b], fill[b], P[s, b], W, wrap, robust, misfit, K,
+            cnt, status = _query_row(XT[b], IX[b], Y[b], fill[b], P[s, b], W, wrap, robust,
+                                     misfit, K,
                                      out_y[s, b], out_grad[s, b], out_nb[s, b], out_fit[s, b],
                                      out_meas[s, b], sc)
             out_cnt[s, b] = cnt
@@ -629,10 +897,11 @@ def _query_batch(XT, Y, fill, P, W, wrap, robust, misfit, K,
 
 
 @njit(cache=True)
-def _insert_row(XT, Y, score, trace, n, x, y, misfit, keep, gain,
+def _insert_row(XT, ix, W, Y, score, trace, n, x, y, misfit, keep, gain,
                 q_y, q_nb, q_cnt, q_fit, q_meas, lanes):
-    """Insert (x, y) into one memory (XT (d, N), Y (N, m), score, trace (N,), n samples) given
-    the query at x (spec "Insert" steps 1–5); returns (slot, new sample count)."""
+    """Insert (x, y) into one memory (XT (d, N), its index ``ix`` for weights W, Y (N, m),
+    score, trace (N,), n samples) given the query at x (spec "Insert" steps 1–5); returns
+    (slot, new sample count)."""
     d = XT.shape[0]
     N = XT.shape[1]
     m = Y.shape[1]
@@ -657,6 +926,7 @@ def _insert_row(XT, Y, score, trace, n, x, y, misfit, keep, gain,
         for t in range(cnt):
             s += q_meas[t]
         s = s / cnt
+    replaced = n >= N
     if n < N:                                             # step 4
         slot = n
         n = n + 1
@@ -664,6 +934,7 @@ def _insert_row(XT, Y, score, trace, n, x, y, misfit, keep, gain,
         slot = _argmin(score, N, lanes)
     for j in range(d):                                    # step 5
         XT[j, slot] = x[j]
+    _index_insert(ix, XT, slot, replaced, W)
     for o in range(m):
         Y[slot, o] = y[o]
     score[slot] = s
@@ -672,8 +943,8 @@ def _insert_row(XT, Y, score, trace, n, x, y, misfit, keep, gain,
 
 
 @njit(cache=True)
-def _update_row(XT, Y, score, trace, n, prev, err, x, y, misfit, keep, gain, trace_decay,
-                alpha, low, high, q_y, q_nb, q_cnt, q_fit, q_meas, lanes):
+def _update_row(XT, ix, W, Y, score, trace, n, prev, err, x, y, misfit, keep, gain,
+                trace_decay, alpha, low, high, q_y, q_nb, q_cnt, q_fit, q_meas, lanes):
     """Spec "Update (err, x, y)" steps 1–4 on one memory (n samples, ``prev`` the slot of the
     last insertion) given the query at x; returns (slot, new sample count)."""
     m = Y.shape[1]
@@ -683,7 +954,7 @@ def _update_row(XT, Y, score, trace, n, prev, err, x, y, misfit, keep, gain, tra
         i = q_nb[t]
         if i != prev:
             trace[i] = 1.0
-    slot, n = _insert_row(XT, Y, score, trace, n, x, y, misfit, keep, gain,
+    slot, n = _insert_row(XT, ix, W, Y, score, trace, n, x, y, misfit, keep, gain,
                           q_y, q_nb, q_cnt, q_fit, q_meas, lanes)  # step 3
     trace[slot] = 1.0
     for o in range(m):                                    # step 4
@@ -697,7 +968,7 @@ def _update_row(XT, Y, score, trace, n, prev, err, x, y, misfit, keep, gain, tra
 
 
 @njit(cache=True)
-def _insert_batch(XT, Y, score, trace, fill, last, x, y, active, misfit, keep, gain,
+def _insert_batch(XT, IX, W, Y, score, trace, fill, last, x, y, active, misfit, keep, gain,
                   q_y, q_nb, q_cnt, q_fit, q_meas, slots):
     """Spec "Insert (x, y)" for every active row, given the query at x."""
     lanes = np.empty(_BLOCK)
@@ -705,25 +976,26 @@ def _insert_batch(XT, Y, score, trace, fill, last, x, y, active, misfit, keep, g
         if not active[b]:
             slots[b] = -1
             continue
-        slot, fill[b] = _insert_row(XT[b], Y[b], score[b], trace[b], fill[b], x[b], y[b],
-                                    misfit, keep, gain, q_y[b], q_nb[b], q_cnt[b], q_fit[b],
-                                    q_meas[b], lanes)
+        slot, fill[b] = _insert_row(XT[b], IX[b], W, Y[b], score[b], trace[b], fill[b], x[b],
+                                    y[b], misfit, keep, gain, q_y[b], q_nb[b], q_cnt[b],
+                                    q_fit[b], q_meas[b], lanes)
         last[b] = slot
         slots[b] = slot
 
 
 @njit(cache=True)
-def _update_batch(XT, Y, score, trace, fill, last, err, x, y, active, misfit, keep, gain,
-                  trace_decay, alpha, low, high, q_y, q_nb, q_cnt, q_fit, q_meas, slots):
+def _update_batch(XT, IX, W, Y, score, trace, fill, last, err, x, y, active, misfit, keep,
+                  gain, trace_decay, alpha, low, high, q_y, q_nb, q_cnt, q_fit, q_meas, slots):
     """Spec "Update (err, x, y)" steps 1–4 for every active row, given the query at x."""
     lanes = np.empty(_BLOCK)
     for b in range(XT.shape[0]):
         if not active[b]:
             slots[b] = -1
             continue
-        slot, fill[b] = _update_row(XT[b], Y[b], score[b], trace[b], fill[b], last[b], err[b],
-                                    x[b], y[b], misfit, keep, gain, trace_decay, alpha, low,
-                                    high, q_y[b], q_nb[b], q_cnt[b], q_fit[b], q_meas[b], lanes)
+        slot, fill[b] = _update_row(XT[b], IX[b], W, Y[b], score[b], trace[b], fill[b],
+                                    last[b], err[b], x[b], y[b], misfit, keep, gain,
+                                    trace_decay, alpha, low, high, q_y[b], q_nb[b], q_cnt[b],
+                                    q_fit[b], q_meas[b], lanes)
         last[b] = slot
         slots[b] = slot
 
@@ -851,6 +1123,13 @@ class LLR:
         self.last = np.full(B, -1, dtype=np.int64)
         self._W = np.ascontiguousarray(spec.weights, dtype=np.float64)
         self._wrap = np.array(spec.wrap or (False,) * d, dtype=np.bool_)
+        self._indexed = indexable(N, d, tuple(self._wrap), spec.weights)
+        self.IX = np.zeros((B, index_size(N, d, tuple(self._wrap), spec.weights)),
+                           dtype=np.int64)
+        """Each row's spatial index (see "Spatial index"): a cache of X, built at the first
+        query and kept up to date by every insertion; ``reindex`` after writing X directly."""
+        self.IX[:, 0] = _IX_BUILD if self._indexed else _IX_OFF
+        self.IX[:, 1:4] = (_GRID_U, _GRID_V, _MAX_RING)
         self._low = np.array(spec.low or (-np.inf,) * m, dtype=np.float64)
         self._high = np.array(spec.high or (np.inf,) * m, dtype=np.float64)
         self._robust = bool(spec.robust)
@@ -884,8 +1163,8 @@ class LLR:
                              self.spec.neighbours)
         for s, p in enumerate(points):
             np.copyto(out.points[s], p)
-        _query_batch(self.XT, self.Y, self.fill, out.points, self._W, self._wrap, self._robust,
-                     self._misfit, self.spec.neighbours, out.output, out.gradient,
+        _query_batch(self.XT, self.IX, self.Y, self.fill, out.points, self._W, self._wrap,
+                     self._robust, self._misfit, self.spec.neighbours, out.output, out.gradient,
                      out.neighbours, out.count, out.fitted, out.measure, out.status,
                      self._work, self._iwork)
         for item in out.items:
@@ -915,9 +1194,9 @@ class LLR:
         y = np.ascontiguousarray(y, dtype=np.float64)
         q = self._query_at(x, query)
         slots = np.empty(self.batch, dtype=np.int64)
-        _insert_batch(self.XT, self.Y, self.score, self.trace, self.fill, self.last, x, y,
-                      self._active(active), self._misfit, self._keep, self._gain,
-                      q.output, q.neighbours, q.count, q.fitted, q.measure, slots)
+        _insert_batch(self.XT, self.IX, self._W, self.Y, self.score, self.trace, self.fill,
+                      self.last, x, y, self._active(active), self._misfit, self._keep,
+                      self._gain, q.output, q.neighbours, q.count, q.fitted, q.measure, slots)
         self.version += 1
         return slots
 
@@ -930,9 +1209,9 @@ class LLR:
         err = np.ascontiguousarray(err, dtype=np.float64)
         q = self._query_at(x, query)
         slots = np.empty(self.batch, dtype=np.int64)
-        _update_batch(self.XT, self.Y, self.score, self.trace, self.fill, self.last, err, x, y,
-                      self._active(active), self._misfit, self._keep, self._gain,
-                      float(self.spec.trace_decay), float(self.spec.alpha), self._low,
+        _update_batch(self.XT, self.IX, self._W, self.Y, self.score, self.trace, self.fill,
+                      self.last, err, x, y, self._active(active), self._misfit, self._keep,
+                      self._gain, float(self.spec.trace_decay), float(self.spec.alpha), self._low,
                       self._high, q.output, q.neighbours, q.count, q.fitted, q.measure, slots)
         self.version += 1
         return slots
@@ -952,4 +1231,11 @@ class LLR:
             a[rows] = 0.0
         self.fill[rows] = 0
         self.last[rows] = -1
+        self.reindex(active)
+
+    def reindex(self, active: np.ndarray | None = None) -> None:
+        """Rebuild the spatial index of the active rows (all by default) at their next query:
+        needed after writing ``X``/``XT`` other than through ``insert``/``update``."""
+        rows = slice(None) if active is None else np.asarray(active, dtype=bool)
+        self.IX[rows, 0] = _IX_BUILD if self._indexed else _IX_OFF
         self.version += 1

@@ -51,6 +51,10 @@ def test_take_noise_equals_draws(control):
     np.testing.assert_array_equal(a._draw(), b._draw())
 
 
+NOIX = np.zeros(L._IX_HEAD, dtype=np.int64)
+"""No spatial index (state ``_IX_OFF``): the full scan, whose distances the requery reuses."""
+
+
 def _critic(rng, N, fill):
     spec = L.LLRSpec(in_dim=2, out_dim=1, capacity=N, neighbours=15, weights=(1.0, 0.1),
                      wrap=(True, False), robust=True, alpha=0.3, trace_decay=0.97 * 0.65)
@@ -65,42 +69,49 @@ def _critic(rng, N, fill):
     return llr
 
 
-def _query(llr, q, sc):
+def _query(llr, q, sc, ix=NOIX):
     K = llr.spec.neighbours
     out = (np.zeros(1), np.zeros((2, 1)), np.zeros(K, dtype=np.int64), np.zeros((K, 1)),
            np.zeros(K))
-    cnt, st = L._query_row(llr.XT[0], llr.Y[0], int(llr.fill[0]), q, llr._W, llr._wrap, True,
-                           False, K, *out, sc)
+    cnt, st = L._query_row(llr.XT[0], ix, llr.Y[0], int(llr.fill[0]), q, llr._W, llr._wrap,
+                           True, False, K, *out, sc)
     return (cnt, st), out
 
 
+@pytest.mark.parametrize("indexed", [False, True])
 @pytest.mark.parametrize("N, fill", [(400, 400), (400, 9), (400, 200), (2000, 2000)])
-def test_requery_equals_a_fresh_query_after_one_update(N, fill):
+def test_requery_equals_a_fresh_query_after_one_update(N, fill, indexed):
+    """Through the scan (the scratch's distances reused) and, for a large memory, through
+    the spatial index (no distances kept: the merge, or a fresh query)."""
     rng = np.random.default_rng(N + fill)
     llr = _critic(rng, N, fill)
+    ix = llr.IX[0] if indexed else NOIX
+    if indexed and not llr._indexed:
+        pytest.skip("a memory this small is not indexed")
     sc = L._new_scratch(N, 15, 2, 1)
     moved_neighbour = 0
     for step in range(150):
         q = np.array([rng.uniform(-np.pi, np.pi), rng.uniform(-8, 8)])
         if step % 5 == 0:
             q = llr.X[0, rng.integers(0, llr.fill[0])].copy()      # on a sample: ties
-        (c0, s0), prev = _query(llr, q, sc)                         # the query at x_{k+1}
+        (c0, s0), prev = _query(llr, q, sc, ix)                     # the query at x_{k+1}
         prev_n = int(llr.fill[0])
         # the critic update of step k, at a point near q (often a neighbour's slot moves)
         x = q + rng.normal(0, 0.05, 2)
-        (cx, sx), qx = _query(llr, x, L._new_scratch(N, 15, 2, 1))
+        (cx, sx), qx = _query(llr, x, L._new_scratch(N, 15, 2, 1), ix)
         lanes = np.empty(8)
-        slot, n = L._update_row(llr.XT[0], llr.Y[0], llr.score[0], llr.trace[0], prev_n,
+        slot, n = L._update_row(llr.XT[0], ix, llr._W, llr.Y[0], llr.score[0], llr.trace[0],
+                                prev_n,
                                 int(llr.last[0]), np.array([0.3]), x, np.array([0.5]), False,
                                 0.95, 0.05, llr.spec.trace_decay, 0.3, llr._low, llr._high,
                                 qx[0], qx[2], cx, qx[3], qx[4], lanes)
         llr.fill[0], llr.last[0] = n, slot
         moved_neighbour += slot in prev[2][:min(prev_n, 15)]
         # step k + 1: the query at the same point, fresh and brought up to date
-        (c1, s1), fresh = _query(llr, q, L._new_scratch(N, 15, 2, 1))
+        (c1, s1), fresh = _query(llr, q, L._new_scratch(N, 15, 2, 1))     # the scan
         re = (np.zeros(1), np.zeros((2, 1)), prev[2].copy(), np.zeros((15, 1)), prev[4].copy())
-        c2, s2 = L._requery_row(llr.XT[0], llr.Y[0], n, q, llr._W, llr._wrap, True, False, 15,
-                                *re, sc, prev_n, slot)
+        c2, s2 = L._requery_row(llr.XT[0], ix, llr.Y[0], n, q, llr._W, llr._wrap, True, False,
+                                15, *re, sc, prev_n, slot)
         assert (c1, s1) == (c2, s2)
         for a, b in zip(fresh, re):
             np.testing.assert_array_equal(a[:c1] if a.ndim and a.shape[0] == 15 else a,
