@@ -78,16 +78,16 @@ def _query(llr, q, sc, ix=NOIX):
     return (cnt, st), out
 
 
-@pytest.mark.parametrize("indexed", [False, True])
-@pytest.mark.parametrize("N, fill", [(400, 400), (400, 9), (400, 200), (2000, 2000)])
+@pytest.mark.parametrize("N, fill, indexed", [(400, 400, False), (400, 9, False),
+                                              (400, 200, False), (2000, 2000, False),
+                                              (600, 600, True), (2000, 2000, True)])
 def test_requery_equals_a_fresh_query_after_one_update(N, fill, indexed):
     """Through the scan (the scratch's distances reused) and, for a large memory, through
     the spatial index (no distances kept: the merge, or a fresh query)."""
     rng = np.random.default_rng(N + fill)
     llr = _critic(rng, N, fill)
+    assert llr._indexed == (N >= L._INDEX_MIN_N)
     ix = llr.IX[0] if indexed else NOIX
-    if indexed and not llr._indexed:
-        pytest.skip("a memory this small is not indexed")
     sc = L._new_scratch(N, 15, 2, 1)
     moved_neighbour = 0
     for step in range(150):
