@@ -94,12 +94,12 @@ def _identity(address: str, timeout: float) -> Any:
                          "give the scheduler's address (dask scheduler prints it)")
 
 
-def run_job_or_raise(cell: Any, job: Any) -> Any:
+def run_job_or_raise(cell: Any, job: Any, keep: str = "all") -> Any:
     """Run one job on a worker; an exception propagates so that Dask retries the task."""
     from bench.executor import THREAD_VARS, execute_job
     for var in THREAD_VARS:
         os.environ.setdefault(var, "1")
-    outcome = execute_job(cell, job, progress=lambda steps: None)
+    outcome = execute_job(cell, job, progress=lambda steps: None, keep=keep)
     if outcome.error is not None:
         raise RuntimeError(outcome.error)
     return outcome
@@ -107,7 +107,7 @@ def run_job_or_raise(cell: Any, job: Any) -> Any:
 
 def run_dask(cells: list[Any], jobs: list[Any], workers: int, scheduler: str | None,
              finish: Callable[[Any], None], advance: Callable[[int], None],
-             retries: int = 2) -> None:
+             retries: int = 2, keep: str = "all") -> None:
     """Submit every job, write each outcome (``finish``) as it arrives."""
     distributed = _require_distributed()
     from bench.executor import JobOutcome, one_blas_thread
@@ -129,7 +129,7 @@ def run_dask(cells: list[Any], jobs: list[Any], workers: int, scheduler: str | N
     try:
         futures = {}
         for job in jobs:
-            fut = client.submit(run_job_or_raise, cells[job.cell], job, retries=retries,
+            fut = client.submit(run_job_or_raise, cells[job.cell], job, keep, retries=retries,
                                 pure=False, key=f"rewardlab-{cells[job.cell].key}-"
                                                 f"{job.seeds[0]}-{job.seeds[-1]}")
             futures[fut] = job

@@ -59,6 +59,15 @@ class JobOutcome:
     trajectories: Any = None
     error: str | None = None
     wall: float = 0.0
+    encoded: Any = None
+    """The seed files as bytes (``store.encode_seeds``), encoded where the job ran."""
+    kept: str = "all"
+    """What ``trajectories`` holds for the viewer logs: "all", "final" (the final trial's
+    steps: ``Trajectories.final_trial``) or "none" (no trajectories: no logs to write)."""
+
+    def log_trajectories(self) -> Any:
+        """The trajectories as the viewer logs read them."""
+        return self.trajectories.spread_final() if self.kept == "final" else self.trajectories
 
 
 @dataclass
@@ -140,27 +149,35 @@ def _report(steps: int) -> None:
 
 
 def execute_job(cell: ResolvedCell, job: Job,
-                progress: Callable[[int], None] | None = None) -> JobOutcome:
-    """Run one job; an exception becomes an error record, never a crash of the grid."""
+                progress: Callable[[int], None] | None = None, keep: str = "all") -> JobOutcome:
+    """Run one job; an exception becomes an error record, never a crash of the grid.
+
+    The seed files are encoded here (``store.encode_seeds``); of the trajectories the outcome
+    keeps what the viewer logs of mode ``keep`` read ("all", "final", "none"), so that no
+    more than that travels back to the process that writes."""
     from bench import runner
     start = time.perf_counter()
     try:
         traj = runner.run(cell, job.seeds, progress=progress or _report)
+        from bench import store
+        encoded = store.encode_seeds(traj)
     except Exception as err:  # noqa: BLE001 - one bad cell must not kill the grid
         tb = traceback.format_exc(limit=8)
         return JobOutcome(job, error=f"{type(err).__name__}: {err}\n{tb}",
                           wall=time.perf_counter() - start)
-    return JobOutcome(job, trajectories=traj, wall=time.perf_counter() - start)
+    kept = traj if keep == "all" else traj.final_trial() if keep == "final" else None
+    return JobOutcome(job, trajectories=kept, wall=time.perf_counter() - start,
+                      encoded=encoded, kept=keep)
 
 
 def _isolated_job(cell: ResolvedCell, job: Job,
-                  plugins: dict[tuple[str, str], Any]) -> JobOutcome:
+                  plugins: dict[tuple[str, str], Any], keep: str = "all") -> JobOutcome:
     """:func:`execute_job` in a pool worker, with the plugins the parent registered in-process
     (tests, notebooks) known there too (pickled by reference)."""
     if plugins:
         from bench import registry
         registry.install(plugins)
-    return execute_job(cell, job)
+    return execute_job(cell, job, keep=keep)
 
 
 # ------------------------------------------------------------------ orchestration
@@ -301,8 +318,11 @@ def _run_locked(grid: Grid, out: Path, cells: list[ResolvedCell], missing: dict[
                 {"seeds": list(outcome.job.seeds), "error": outcome.error})
             store.write_errors(folder, summary.errors[cell.key])
         else:
-            written = store.write_seeds(folder, outcome.trajectories)
-            job_logs.write(outcome.job.cell, outcome.trajectories)
+            written = (store.write_encoded(folder, outcome.encoded)
+                       if outcome.encoded is not None
+                       else store.write_seeds(folder, outcome.trajectories))
+            if outcome.kept != "none":
+                job_logs.write(outcome.job.cell, outcome.log_trajectories())
             summary.computed.setdefault(cell.key, []).extend(written)
         per_cell_left[outcome.job.cell] -= len(outcome.job.seeds)
         store.write_meta(folder, {**provenance, "grid": grid.name, "key": cell.key,
@@ -319,9 +339,11 @@ def _run_locked(grid: Grid, out: Path, cells: list[ResolvedCell], missing: dict[
             pass
         elif executor == "dask":
             from bench.dask_executor import run_dask
-            run_dask(cells, jobs, workers, scheduler, finish, bar.advance)
+            run_dask(cells, jobs, workers, scheduler, finish, bar.advance,
+                     keep=_kept(log_options))
         else:
-            summary.retried = _run_local(cells, jobs, workers, bar, finish)
+            summary.retried = _run_local(cells, jobs, workers, bar, finish,
+                                         _kept(log_options))
     finally:
         bar.close()
         job_logs.close()
@@ -336,12 +358,17 @@ def _run_locked(grid: Grid, out: Path, cells: list[ResolvedCell], missing: dict[
     return summary
 
 
+def _kept(options: logs.Options) -> str:
+    """What of the trajectories the viewer logs read (``execute_job``'s ``keep``)."""
+    return options.mode if options.formats else "none"
+
+
 def _run_local(cells: list[ResolvedCell], jobs: list[Job], workers: int, bar: Progress,
-               finish: Callable[[JobOutcome], None]) -> int:
+               finish: Callable[[JobOutcome], None], keep: str = "all") -> int:
     """Run ``jobs`` on a :class:`bench.pool.Pool`; returns how many were retried."""
     from bench import pool, registry
     plugins = registry.in_process()
-    calls = [(_isolated_job, (cells[j.cell], j, plugins)) for j in jobs]
+    calls = [(_isolated_job, (cells[j.cell], j, plugins, keep)) for j in jobs]
 
     def where(i: int) -> str:
         j = jobs[i]

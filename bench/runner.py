@@ -13,7 +13,7 @@ trial is a greedy test: no exploration and no actor update.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -86,6 +86,49 @@ class Trajectories:
             diverged_trial=self.diverged_trial[rows],
             diagnostics={k: v[rows] for k, v in self.diagnostics.items()}, info=dict(self.info),
             events={k: v[rows] for k, v in self.events.items()})
+
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        """Pickled as its fields; a ``spread_final`` result as its final trial (the spread
+        views would otherwise be pickled at full size, e.g. on the way to the Rerun writer)."""
+        spread = self.states.ndim > 1 and self.states.shape[1] > 1 and self.states.strides[1] == 0
+        source = self.final_trial() if spread else self
+        return (_trajectories, ({f.name: getattr(source, f.name) for f in fields(source)},
+                                spread))
+
+    def final_trial(self) -> Trajectories:
+        """The per-step arrays of the final trial only (trial axis of length 1); the per-trial
+        arrays whole. What a worker sends for ``--log final`` (``spread_final`` undoes it for
+        a reader of the final trial)."""
+        def last(a: np.ndarray) -> np.ndarray:
+            return np.ascontiguousarray(a[:, -1:])
+        return Trajectories(
+            seeds=self.seeds, states=last(self.states), actions=last(self.actions),
+            rewards=last(self.rewards), components={k: last(v) for k, v in self.components.items()},
+            returns=self.returns, discounted=self.discounted, diverged_trial=self.diverged_trial,
+            diagnostics=self.diagnostics, info=dict(self.info),
+            events={k: last(v) for k, v in self.events.items()})
+
+    def spread_final(self) -> Trajectories:
+        """``final_trial``'s result with the trial axis restored (``returns``' length) as
+        read-only views in which every trial is the final one: right for ``--log final``,
+        which reads the step arrays of the final trial alone."""
+        T = self.returns.shape[1]
+
+        def spread(a: np.ndarray) -> np.ndarray:
+            return np.broadcast_to(a, (a.shape[0], T) + a.shape[2:])
+        return Trajectories(
+            seeds=self.seeds, states=spread(self.states), actions=spread(self.actions),
+            rewards=spread(self.rewards),
+            components={k: spread(v) for k, v in self.components.items()},
+            returns=self.returns, discounted=self.discounted, diverged_trial=self.diverged_trial,
+            diagnostics=self.diagnostics, info=dict(self.info),
+            events={k: spread(v) for k, v in self.events.items()})
+
+
+def _trajectories(values: dict[str, Any], spread: bool) -> Trajectories:
+    """Unpickle :class:`Trajectories` (see ``Trajectories.__reduce__``)."""
+    traj = Trajectories(**values)
+    return traj.spread_final() if spread else traj
 
 
 def run(cell: ResolvedCell, seeds: Sequence[int],

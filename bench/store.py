@@ -293,23 +293,50 @@ def _parquet_bytes(table: pa.Table) -> bytes:
     return sink.getvalue().to_pybytes()
 
 
-def write_seeds(folder: Path, traj: Trajectories) -> list[int]:
-    """Write each seed's step and trial records, then record them in the manifest (the commit
-    point of the seeds); returns the seeds written."""
+@dataclass(frozen=True)
+class EncodedSeeds:
+    """A job's seed files as bytes (``encode_seeds``), ready for ``write_encoded``: made
+    where the job ran, so that the encoding runs on the workers in parallel and the parent
+    only writes (and the compressed bytes travel instead of the arrays)."""
+
+    info: dict[str, Any]
+    files: tuple[tuple[int, tuple[bytes, str], tuple[bytes, str]], ...]
+    """(seed, step records, trial records) per seed in the job's order, each file as (bytes,
+    sha256)."""
+
+
+def encode_seeds(traj: Trajectories) -> EncodedSeeds:
+    """Each seed's step and trial records as Parquet bytes (the fixed writer options), with
+    their digests."""
+    def encoded(table: pa.Table) -> tuple[bytes, str]:
+        data = _parquet_bytes(table)
+        return data, sha256_bytes(data)
+    return EncodedSeeds(dict(traj.info), tuple(
+        (int(seed), encoded(_step_table(traj, row)), encoded(_trial_table(traj, row)))
+        for row, seed in enumerate(traj.seeds)))
+
+
+def write_encoded(folder: Path, encoded: EncodedSeeds) -> list[int]:
+    """Write each seed's files, then record them in the manifest (the commit point of the
+    seeds); returns the seeds written."""
     written = []
     info_path = folder / "trajectory_info.json"
     if not info_path.exists():
-        atomic.write_text(info_path, canonical_json(traj.info) + "\n")
+        atomic.write_text(info_path, canonical_json(encoded.info) + "\n")
     entries: dict[Path, tuple[str, int]] = {}
-    for row, seed in enumerate(traj.seeds):
-        steps, trials = seed_paths(folder, int(seed))
-        for path, table in ((steps, _step_table(traj, row)), (trials, _trial_table(traj, row))):
-            data = _parquet_bytes(table)
+    for seed, step_file, trial_file in encoded.files:
+        steps, trials = seed_paths(folder, seed)
+        for path, (data, digest) in ((steps, step_file), (trials, trial_file)):
             atomic.write_bytes(path, data)
-            entries[path] = (sha256_bytes(data), len(data))
-        written.append(int(seed))
+            entries[path] = (digest, len(data))
+        written.append(seed)
     record_files(folder, entries)
     return written
+
+
+def write_seeds(folder: Path, traj: Trajectories) -> list[int]:
+    """``write_encoded`` of ``encode_seeds``: store a job's trajectories."""
+    return write_encoded(folder, encode_seeds(traj))
 
 
 def write_meta(folder: Path, meta: dict[str, Any]) -> None:

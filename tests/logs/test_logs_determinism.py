@@ -49,3 +49,23 @@ def test_logs_rewritten_from_parquet_equal_the_originals(smoke, tmp_path):
     for a in log_files(smoke, "rrd"):
         res = rerun_cli("rrd", "compare", str(a), str(copy / a.relative_to(smoke)))
         assert res.returncode == 0, res.stderr[-3000:]
+
+
+def test_final_logs_from_the_final_trial_equal_logs_from_every_trial(tmp_path):
+    """With --log final a worker sends back the final trial's steps only
+    (``Trajectories.final_trial``); the logs written from that equal the logs rewritten from
+    the stored Parquet files, which hold every trial."""
+    first = tmp_path / "first"
+    run(first, "--log", "final")
+    copy = tmp_path / "copy"
+    shutil.copytree(first, copy)
+    for d in copy.rglob("logs"):
+        shutil.rmtree(d)
+    res = run(copy, "--log", "final")
+    assert "nothing to compute" in res.stdout
+    assert log_files(first, "mcap") and log_files(first, "rrd")
+    for a in log_files(first, "mcap"):
+        assert (copy / a.relative_to(first)).read_bytes() == a.read_bytes(), a.name
+    for a in log_files(first, "rrd"):
+        res = rerun_cli("rrd", "compare", str(a), str(copy / a.relative_to(first)))
+        assert res.returncode == 0, res.stderr[-3000:]
