@@ -202,7 +202,6 @@ def json_sources(traj: Trajectories, ctx: JobContext,
                                     trial_data, "json", meta))
     logged = list(range(T)) if ctx.mode == "all" else [T - 1]
     per_trial = B * S1
-    block = max(1, BLOCK_MESSAGES // max(per_trial, 1))
     diverged_at = np.where(traj.diverged_trial >= 0, traj.diverged_trial, T)
 
     def padded(a: np.ndarray) -> np.ndarray:  # (B, t, S) -> (B, t, S+1), NaN at k = S
@@ -255,8 +254,7 @@ def json_sources(traj: Trajectories, ctx: JobContext,
 
     def blocks() -> Iterator[list[Batch]]:
         wanted = set(logged)
-        for t0 in range(0, T, block):
-            trials = list(range(t0, min(T, t0 + block)))
+        for trials in trial_blocks(T, wanted, per_trial, B):
             here = [t for t in trials if t in wanted]
             yield ([steps(here)] + (extra(here) if extra else []) if here else []) \
                 + [learning(trials)]
@@ -354,6 +352,25 @@ def _record(obj: Any) -> bytes:
     builder = RecordBuilder()
     obj.write(builder)
     return builder.end()
+
+
+def trial_blocks(T: int, logged: set[int], logged_cost: int, other_cost: int,
+                 limit: int = BLOCK_MESSAGES) -> Iterator[list[int]]:
+    """Consecutive runs of the T trials of about ``limit`` messages each (at least one trial):
+    a trial whose steps are logged costs ``logged_cost`` messages, any other (its learning-curve
+    point only, e.g. every trial but the last under --log final) ``other_cost``. With every
+    trial logged this is runs of ⌊limit / logged_cost⌋ trials."""
+    block: list[int] = []
+    total = 0
+    for t in range(T):
+        cost = logged_cost if t in logged else other_cost
+        if block and total + cost > limit:
+            yield block
+            block, total = [], 0
+        block.append(t)
+        total += cost
+    if block:
+        yield block
 
 
 def _merge(batches: Sequence[Batch]) -> tuple[np.ndarray, np.ndarray, pa.Array]:

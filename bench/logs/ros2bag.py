@@ -162,10 +162,8 @@ def write(path: Path, traj: Trajectories, ctx: JobContext, scene: Any) -> dict[s
 
     def blocks() -> Iterator[list[Batch]]:
         per_trial = B * (2 * len(ks) + 2 * len(kc))
-        block = max(1, mcap_log.BLOCK_MESSAGES // max(per_trial, 1))
         wanted = set(logged)
-        for t0 in range(0, T, block):
-            trials = list(range(t0, min(T, t0 + block)))
+        for trials in mcap_log.trial_blocks(T, wanted, per_trial, B):
             here = [t for t in trials if t in wanted]
             yield (steps(here) if here else []) + returns(trials)
 
