@@ -34,6 +34,9 @@ HARNESS = ("bench.runner", "bench.seeding", "bench.grid", "bench.config", "bench
 _DOC_OWNERS = (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)
 
 _trees: dict[tuple[str, str], ast.Module] = {}
+_parts: dict[tuple[int, str | None, str], tuple[str, set[str]]] = {}
+"""(tree, class kept or None, module name) -> (digest, imports): a grid resolves the same
+modules for every cell and plugin, and dumping a tree costs more than parsing it."""
 
 
 def _source_file(module: str) -> Path | None:
@@ -134,10 +137,14 @@ def modules(roots: Iterable[str], klass: tuple[str, str] | None = None) -> dict[
         path = _source_file(name)
         if path is None:
             continue
-        tree = _tree(path)
-        nodes = _used_part(tree, klass[1]) if klass and klass[0] == name else list(tree.body)
-        seen[name] = _digest(nodes)
-        todo.extend(_imports(nodes, name, path.name == "__init__.py"))
+        tree = _tree(path)  # memoised and kept alive in _trees, so its id names it
+        part = klass[1] if klass and klass[0] == name else None
+        key = (id(tree), part, name)
+        if key not in _parts:
+            nodes = _used_part(tree, part) if part else list(tree.body)
+            _parts[key] = (_digest(nodes), _imports(nodes, name, path.name == "__init__.py"))
+        seen[name], imports = _parts[key]
+        todo.extend(imports)
     return seen
 
 
