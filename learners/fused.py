@@ -279,7 +279,8 @@ def _make_row_loop():
                     comps[:, t] = np.nan
                     A[4][b], A[5][b] = afill, alast
                     C[4][b], C[5][b] = cfill, clast
-                    M[4][b], M[5][b] = mfill, mlast
+                    if mlac:  # SAC passes the critic as M too: its fill must not be undone
+                        M[4][b], M[5][b] = mfill, mlast
                     return e
                 for i in range(n):
                     states[t, k + 1, i] = xn[i]
@@ -296,7 +297,8 @@ def _make_row_loop():
                 diag[i, t] = acc[i] / S
         A[4][b], A[5][b] = afill, alast
         C[4][b], C[5][b] = cfill, clast
-        M[4][b], M[5][b] = mfill, mlast
+        if mlac:  # SAC passes the critic as M too: its fill must not be undone
+            M[4][b], M[5][b] = mfill, mlast
         return e
 
     return ac_row

@@ -1,0 +1,33 @@
+"""The compiled trial loop leaves the learner's memories as the Python loop does, so that a
+second call (``bench.perf`` runs one trial per call) continues from them.
+
+SAC has no process model: its loop is given the critic's arrays in the model's place, and
+the model's (unchanged) fill used to be written back over the critic's at the end of a call.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bench.perf import _outputs, build, compiled, run_trial
+
+
+@pytest.mark.parametrize("name", ["sac", "mlac"])
+def test_memories_after_compiled_calls_equal_the_python_loop(name):
+    plant, _, learner, loop = compiled(name, 2)
+    for _ in range(3):
+        loop.run(_outputs(plant, loop, 2, 1, 100), None)
+    p_plant, p_reward, p_learner = build(name, 2)
+    for t in range(3):
+        run_trial(p_plant, p_reward, p_learner, t, 100)
+    memories = ("actor", "critic") + (("model",) if name == "mlac" else ())
+    for mem in memories:
+        a, b = getattr(learner, mem), getattr(p_learner, mem)
+        assert int(a.fill.min()) > 0, mem
+        np.testing.assert_array_equal(a.fill, b.fill, err_msg=mem)
+        np.testing.assert_array_equal(a.last, b.last, err_msg=mem)
+        for r in range(2):
+            n = int(a.fill[r])
+            np.testing.assert_array_equal(a.XT[r, :, :n], b.XT[r, :, :n], err_msg=mem)
+            np.testing.assert_array_equal(a.Y[r, :n], b.Y[r, :n], err_msg=mem)
