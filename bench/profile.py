@@ -204,8 +204,9 @@ def main(batch: int = 50) -> None:
                 + 2 * us[names[4]] + us[names[5]] + us[names[6]])
     print(f"  {'sum: 1 actor, 3 critic, 2 model queries, 3 updates, plant, reward':60s} "
           f"{per_step:9.2f}")
-    print(f"  {'MLAC step, compiled loop (measured; one critic query reuses':60s}")
-    print(f"  {'  the distances of the step before)':60s} {1e6 / fused['median']:9.2f}")
+    print(f"  {'MLAC step, compiled loop (measured; the critic query at x_k':60s}")
+    print(f"  {'  is brought up to date from the step before)':60s} "
+          f"{1e6 / fused['median']:9.2f}")
     print(f"  {f'MLAC step, Python loop (B = {batch})':60s} {1e6 / python['median']:9.2f}")
     print(f"  {'  Python and batching overhead per experiment-step':60s} "
           f"{1e6 / python['median'] - 1e6 / fused['median']:9.2f}")
