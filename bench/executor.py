@@ -61,13 +61,6 @@ class JobOutcome:
     wall: float = 0.0
     encoded: Any = None
     """The seed files as bytes (``store.encode_seeds``), encoded where the job ran."""
-    kept: str = "all"
-    """What ``trajectories`` holds for the viewer logs: "all", "final" (the final trial's
-    steps: ``Trajectories.final_trial``) or "none" (no trajectories: no logs to write)."""
-
-    def log_trajectories(self) -> Any:
-        """The trajectories as the viewer logs read them."""
-        return self.trajectories.spread_final() if self.kept == "final" else self.trajectories
 
 
 @dataclass
@@ -165,9 +158,11 @@ def execute_job(cell: ResolvedCell, job: Job,
         tb = traceback.format_exc(limit=8)
         return JobOutcome(job, error=f"{type(err).__name__}: {err}\n{tb}",
                           wall=time.perf_counter() - start)
-    kept = traj if keep == "all" else traj.final_trial() if keep == "final" else None
+    # Spread final trials pickle as the final trial alone (Trajectories.__reduce__).
+    kept = (traj if keep == "all" else traj.final_trial().spread_final() if keep == "final"
+            else None)
     return JobOutcome(job, trajectories=kept, wall=time.perf_counter() - start,
-                      encoded=encoded, kept=keep)
+                      encoded=encoded)
 
 
 def _isolated_job(cell: ResolvedCell, job: Job,
@@ -318,11 +313,9 @@ def _run_locked(grid: Grid, out: Path, cells: list[ResolvedCell], missing: dict[
                 {"seeds": list(outcome.job.seeds), "error": outcome.error})
             store.write_errors(folder, summary.errors[cell.key])
         else:
-            written = (store.write_encoded(folder, outcome.encoded)
-                       if outcome.encoded is not None
-                       else store.write_seeds(folder, outcome.trajectories))
-            if outcome.kept != "none":
-                job_logs.write(outcome.job.cell, outcome.log_trajectories())
+            written = store.write_encoded(folder, outcome.encoded)
+            if outcome.trajectories is not None:  # None: no viewer logs in this run
+                job_logs.write(outcome.job.cell, outcome.trajectories)
             summary.computed.setdefault(cell.key, []).extend(written)
         per_cell_left[outcome.job.cell] -= len(outcome.job.seeds)
         store.write_meta(folder, {**provenance, "grid": grid.name, "key": cell.key,
