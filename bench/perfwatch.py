@@ -3,8 +3,8 @@
 Each run executes the benchmarks with ``--benchmark-save`` into a file storage (the nightly
 uses ``DIR/benchmarks``) and, when an earlier run of the same machine and interpreter is
 stored there, compares with the latest one (``--benchmark-compare``) and fails on a median
-more than :data:`THRESHOLD_PCT` percent slower (``--benchmark-compare-fail``). The regressions
-come back as lines in the style of the nightly's claim regressions::
+(of CPU time per round) more than :data:`THRESHOLD_PCT` percent slower
+(``--benchmark-compare-fail``). The regressions come back as lines in the style of the nightly's claim regressions::
 
     benchmark test_bench_llr.py::test_bench_llr_query_b50_n2000_k25: median 2.41 ms vs
     1.19 ms (+103 %, threshold +50 %)
@@ -27,10 +27,11 @@ TESTS = ROOT / "tests" / "perf"
 THRESHOLD_PCT = 50
 """A median more than this much slower than the previous run's is a regression.
 
-Chosen from the run-to-run spread measured on the 2-core machine (docs/performance.md,
-"Regression threshold"): with the machine shared, repeated runs of unchanged code moved a
-benchmark's median by up to about +30 %; idle, by a few percent. 50 % stays clear of that
-noise and still catches a 2× slowdown (+100 %) of any single benchmark with margin."""
+The benchmarks are timed in CPU time of the process (``time.process_time``), so other
+processes on the cores (the test suite's second worker, another job of the night) do not
+count. Measured beside three busy processes on the 2-core machine (docs/performance.md):
+unchanged code's CPU-time median moved by about 5 % between runs, its wall-clock median by up
+to 39 %. 50 % stays clear of that and still catches a 2x slowdown (+100 %) with margin."""
 ENV_ENABLE = "REWARDLAB_NIGHTLY_PERF"
 """``1`` makes ``rewardlab nightly`` run the benchmarks too (off by default: a few minutes)."""
 
@@ -99,7 +100,8 @@ def run(storage: Path, name: str, threshold: int = THRESHOLD_PCT, select: str | 
     cmd = [sys.executable, "-m", "pytest", str(tests), "-q", "-p", "no:cacheprovider",
            "-n", "0", "--dist", "no",
            "--benchmark-enable", "--benchmark-only", "--benchmark-warmup=on",
-           "--benchmark-min-rounds=15", f"--benchmark-storage=file://{storage}",
+           "--benchmark-min-rounds=15", "--benchmark-timer=time.process_time",
+           f"--benchmark-storage=file://{storage}",
            f"--benchmark-save={name}", "--benchmark-columns=min,median,max,rounds"]
     if select:
         cmd += ["-k", select]

@@ -2,9 +2,9 @@
 
 ``REWARDLAB_PERF_SLOWDOWN="llr_query=2"`` makes every ``LLR.query``/``query_many`` call take
 that many times as long (the query runs, then the call busy-waits for (factor − 1) times its
-duration, so wall and CPU time both grow). ``tests/perf/test_perfwatch.py`` sets it in the
-environment of a benchmark run to prove that ``bench.perfwatch`` reports the regression.
-Without the variable nothing is changed.
+CPU time, so CPU time, which the nightly's benchmarks measure, and wall time both grow).
+``tests/perf/test_perfwatch.py`` sets it in the environment of a benchmark run to prove that
+``bench.perfwatch`` reports the regression. Without the variable nothing is changed.
 """
 
 from __future__ import annotations
@@ -19,10 +19,10 @@ ENV = "REWARDLAB_PERF_SLOWDOWN"
 def _slowed(fn, factor: float):
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
-        start = time.perf_counter()
+        start = time.process_time()
         out = fn(*args, **kwargs)
-        until = start + factor * (time.perf_counter() - start)
-        while time.perf_counter() < until:
+        until = start + factor * (time.process_time() - start)
+        while time.process_time() < until:
             pass
         return out
     return wrapper
