@@ -2,11 +2,12 @@
 
 Each run executes the benchmarks with ``--benchmark-save`` into a file storage (the nightly
 uses ``DIR/benchmarks``) and, when an earlier run of the same machine and interpreter is
-stored there, compares with the latest one (``--benchmark-compare``) and fails on a median
-(of CPU time per round) more than :data:`THRESHOLD_PCT` percent slower
-(``--benchmark-compare-fail``). The regressions come back as lines in the style of the nightly's claim regressions::
+stored there, compares with the latest one (``--benchmark-compare``) and fails on a
+benchmark's :data:`STATISTIC` (of the CPU time per round) more than :data:`THRESHOLD_PCT`
+percent slower (``--benchmark-compare-fail``). The regressions come back as lines in the
+style of the nightly's claim regressions::
 
-    benchmark test_bench_llr.py::test_bench_llr_query_b50_n2000_k25: median 2.41 ms vs
+    benchmark test_bench_llr.py::test_bench_llr_query_b50_n2000_k25: min 2.41 ms vs
     1.19 ms (+103 %, threshold +50 %)
 
 The benchmarks need the source tree (``tests/perf`` next to ``bench``); without it a run
@@ -25,13 +26,19 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 TESTS = ROOT / "tests" / "perf"
 THRESHOLD_PCT = 50
-"""A median more than this much slower than the previous run's is a regression.
+"""A :data:`STATISTIC` more than this much slower than the previous run's is a regression.
 
-The benchmarks are timed in CPU time of the process (``time.process_time``), so other
-processes on the cores (the test suite's second worker, another job of the night) do not
-count. Measured beside three busy processes on the 2-core machine (docs/performance.md):
-unchanged code's CPU-time median moved by about 5 % between runs, its wall-clock median by up
-to 39 %. 50 % stays clear of that and still catches a 2x slowdown (+100 %) with margin."""
+50 % stays clear of the run-to-run spread of unchanged code (see :data:`STATISTIC`) and still
+catches a 2x slowdown (+100 %) with margin."""
+STATISTIC = "min"
+"""The statistic compared: the fastest round's CPU time (``time.process_time``).
+
+Measured on the 2-core machine beside three busy processes (docs/performance.md): between
+runs of unchanged code the LLR query benchmark's wall-clock median moved by up to +39 %, its
+CPU-time median by up to +24 % (the two cores share caches and memory), its CPU-time minimum
+by under 6 % (157-166 us over six runs). Other processes on the cores (the test suite's
+second worker, another job of the night) thus barely move it; a slower code path moves every
+round, the fastest included."""
 ENV_ENABLE = "REWARDLAB_NIGHTLY_PERF"
 """``1`` makes ``rewardlab nightly`` run the benchmarks too (off by default: a few minutes)."""
 
@@ -58,9 +65,9 @@ def _runs(storage: Path) -> list[Path]:
                   key=lambda p: (p.name.split("_", 1)[0], p.stat().st_mtime))
 
 
-def _medians(path: Path) -> dict[str, float]:
+def _statistics(path: Path, statistic: str = STATISTIC) -> dict[str, float]:
     data = json.loads(path.read_text())
-    return {b["fullname"]: float(b["stats"]["median"]) for b in data.get("benchmarks", [])}
+    return {b["fullname"]: float(b["stats"][statistic]) for b in data.get("benchmarks", [])}
 
 
 def _fmt(seconds: float) -> str:
@@ -71,16 +78,17 @@ def _fmt(seconds: float) -> str:
 
 
 def compare(previous: Path, current: Path, threshold: float = THRESHOLD_PCT) -> list[str]:
-    """Regression lines for every benchmark whose median grew by more than ``threshold`` %."""
-    before, now = _medians(previous), _medians(current)
+    """Regression lines for every benchmark whose :data:`STATISTIC` grew by more than
+    ``threshold`` %."""
+    before, now = _statistics(previous), _statistics(current)
     lines = []
-    for name, median in sorted(now.items()):
+    for name, value in sorted(now.items()):
         old = before.get(name)
         if old is None or old <= 0:
             continue
-        change = median / old * 100.0 - 100.0
+        change = value / old * 100.0 - 100.0
         if change > threshold:
-            lines.append(f"benchmark {name.split('/')[-1]}: median {_fmt(median)} vs "
+            lines.append(f"benchmark {name.split('/')[-1]}: {STATISTIC} {_fmt(value)} vs "
                          f"{_fmt(old)} (+{change:.0f} %, threshold +{threshold:g} %)")
     return lines
 
@@ -106,7 +114,7 @@ def run(storage: Path, name: str, threshold: int = THRESHOLD_PCT, select: str | 
     if select:
         cmd += ["-k", select]
     if previous is not None:
-        cmd += ["--benchmark-compare", f"--benchmark-compare-fail=median:{threshold}%"]
+        cmd += ["--benchmark-compare", f"--benchmark-compare-fail={STATISTIC}:{threshold}%"]
     # not an xdist worker's environment either (the suite runs this from one): pytest-benchmark
     # reads PYTEST_XDIST_WORKER and would disable every benchmark
     base = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_XDIST")}

@@ -2,7 +2,7 @@
 
 Three benchmark runs of the LLR query benchmark into one storage, as three nights: the
 first saves a baseline (nothing to compare), an unchanged rerun compares clean, and a rerun
-with every ``LLR.query`` made twice as slow (``REWARDLAB_PERF_SLOWDOWN``, read by
+with every ``LLR.query`` made twice as slow in CPU time (``REWARDLAB_PERF_SLOWDOWN``, read by
 ``tests/perf/conftest.py``) fails the comparison with a regression line naming the benchmark.
 The threshold is ``perfwatch.THRESHOLD_PCT`` (50 %, see its docstring for the measured
 spread it was chosen from).
@@ -28,23 +28,23 @@ def test_a_2x_slower_llr_query_fails_the_comparison_and_a_rerun_does_not(tmp_pat
     assert slow.previous == same.saved
     assert not slow.ok and slow.returncode != 0
     assert len(slow.regressions) == 1
-    assert slow.regressions[0].startswith(f"benchmark test_bench_llr.py::{SELECT}: median ")
+    assert slow.regressions[0].startswith(f"benchmark test_bench_llr.py::{SELECT}: min ")
     assert "threshold +50 %" in slow.regressions[0]
 
 
 def test_compare_lines(tmp_path):
     import json
     a, b = tmp_path / "a.json", tmp_path / "b.json"
-    a.write_text(json.dumps({"benchmarks": [{"fullname": "x.py::t1", "stats": {"median": 1e-3}},
-                                            {"fullname": "x.py::t2", "stats": {"median": 2.0}}]}))
-    b.write_text(json.dumps({"benchmarks": [{"fullname": "x.py::t1", "stats": {"median": 1.4e-3}},
-                                            {"fullname": "x.py::t2", "stats": {"median": 5.0}},
-                                            {"fullname": "x.py::t3", "stats": {"median": 9.0}}]}))
+    a.write_text(json.dumps({"benchmarks": [{"fullname": "x.py::t1", "stats": {"min": 1e-3}},
+                                            {"fullname": "x.py::t2", "stats": {"min": 2.0}}]}))
+    b.write_text(json.dumps({"benchmarks": [{"fullname": "x.py::t1", "stats": {"min": 1.4e-3}},
+                                            {"fullname": "x.py::t2", "stats": {"min": 5.0}},
+                                            {"fullname": "x.py::t3", "stats": {"min": 9.0}}]}))
     assert perfwatch.compare(a, b) == [
-        "benchmark x.py::t2: median 5 s vs 2 s (+150 %, threshold +50 %)"]
+        "benchmark x.py::t2: min 5 s vs 2 s (+150 %, threshold +50 %)"]
     assert perfwatch.compare(a, b, threshold=30) == [
-        "benchmark x.py::t1: median 1.4 ms vs 1 ms (+40 %, threshold +30 %)",
-        "benchmark x.py::t2: median 5 s vs 2 s (+150 %, threshold +30 %)"]
+        "benchmark x.py::t1: min 1.4 ms vs 1 ms (+40 %, threshold +30 %)",
+        "benchmark x.py::t2: min 5 s vs 2 s (+150 %, threshold +30 %)"]
 
 
 def test_nightly_hook_is_off_unless_asked(tmp_path, monkeypatch):
