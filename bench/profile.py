@@ -60,14 +60,12 @@ def _query_updates(XT, ix, Y, S, Tr, n, last, pts, ys, W, wrap, robust, misfit, 
     fit = np.zeros((K, m))
     meas = np.zeros(K)
     err = np.full(m, 0.01)
-    lanes = np.empty(8)
     for _ in range(reps):
         for i in range(pts.shape[0]):
             cnt, st = _query_row(XT, ix, Y, n, pts[i], W, wrap, robust, misfit, K, y, g, nb,
                                  fit, meas, sc)
             last, n = _update_row(XT, ix, W, Y, S, Tr, n, last, err, pts[i], ys[i], misfit, keep,
-                                  gain, trace_decay, alpha, low, high, y, nb, cnt, fit, meas,
-                                  lanes)
+                                  gain, trace_decay, alpha, low, high, y, nb, cnt, fit, meas)
     return n
 
 

@@ -93,7 +93,6 @@ def _make_row_loop():
         asc = _new_scratch(aXT.shape[1], aK, n, m)
         csc = _new_scratch(cXT.shape[1], cK, n, 1)
         msc = _new_scratch(mXT.shape[1], mK, n + m, n)
-        lanes = np.empty(8)
         # Query results (separate arrays: views made in the step loop would cost reference
         # counting): actor at x_k; critic at p, x_k, x_{k+1}; model at (x_k, u_pol), (x_k, u_k).
         Ka, Kc, Km = max(aK, 1), max(cK, 1), max(mK, 1)
@@ -225,13 +224,13 @@ def _make_row_loop():
                     mlast, mfill = _update_row(
                         mXT, mIX, mW, mY, mS, mT, mfill, mlast, merr, xu, x_unw, mspec[6],
                         mspec[7], mspec[8], mspec[9], mspec[10], mlow, mhigh, qk_y, qk_nb, ck,
-                        qk_fit, qk_meas, lanes)
+                        qk_fit, qk_meas)
                     # Step 7: actor update with the applied action.
                     if expl:
                         alast, afill = _update_row(
                             aXT, aIX, aW, aY, aS, aT, afill, alast, g, x, u, aspec[6],
                             aspec[7], aspec[8], aspec[9], aspec[10], alow, ahigh, qa_y, qa_nb,
-                            ca, qa_fit, qa_meas, lanes)
+                            ca, qa_fit, qa_meas)
                 else:
                     cx = _critic_x(cXT, cIX, cY, cfill, x, cW, cwrap, cspec[5], cspec[6], cK, qx_y,
                                    qx_g, qx_nb, qx_fit, qx_meas, csc, c_reuse, c_prev,
@@ -248,15 +247,14 @@ def _make_row_loop():
                 v1[0] = v_prev
                 clast, cfill = _update_row(
                     cXT, cIX, cW, cY, cS, cT, cfill, clast, err1, x, v1, cspec[6], cspec[7],
-                    cspec[8], cspec[9], cspec[10], clow, chigh, qx_y, qx_nb, cx, qx_fit, qx_meas,
-                    lanes)
+                    cspec[8], cspec[9], cspec[10], clow, chigh, qx_y, qx_nb, cx, qx_fit, qx_meas)
                 if not mlac and expl:
                     for j in range(m):
                         aerr[j] = delta * du[j]
                     alast, afill = _update_row(
                         aXT, aIX, aW, aY, aS, aT, afill, alast, aerr, x, u, aspec[6],
                         aspec[7], aspec[8], aspec[9], aspec[10], alow, ahigh, qa_y, qa_nb, ca,
-                        qa_fit, qa_meas, lanes)
+                        qa_fit, qa_meas)
                 dval[0] = delta
                 dval[1] = v_prev
                 if mlac:

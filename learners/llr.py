@@ -26,9 +26,13 @@ Query at q (``LLR.query``):
      input, through a spatial index with the same result: "Spatial index" below.)
   4. Regressors [x_i, 1]; a wrapping column becomes wrap(x_ij − q_j) and the query's coordinate
      0 there (the fit is centred on the query). Non-wrapping columns stay raw. The fit is the
-     minimum-norm least-squares solution (the semantics of ``np.linalg.lstsq``: singular values
-     ≤ eps·max(K', d+1)·σ_max count as zero), computed by Householder QR and a one-sided Jacobi
-     SVD of R written out here (LAPACK through numba costs more than the whole fit).
+     least-squares solution: when every column varies and none is nearly collinear with the
+     others (``_fit_beta``), from the centred normal equations by Cholesky (the unique
+     solution, to rounding); otherwise the minimum-norm solution with the semantics of
+     ``np.linalg.lstsq`` (singular values ≤ eps·max(K', d+1)·σ_max count as zero), computed by
+     Householder QR and a one-sided Jacobi SVD of R written out here (``_lstsq_rows``; LAPACK
+     through numba costs more than the whole fit). The process model's saturated actions (a
+     constant column) take the second path.
   5. Robust fallback (``robust=True``): q must lie *strictly* inside the axis-aligned bounding
      box of its neighbours' inputs, in the local coordinates of step 4 (wrapping columns as
      wrapped differences to the query, which sits at 0). Otherwise the output is the nearest
@@ -296,30 +300,45 @@ def _select_into(dist, n, kk, meas, nb, bmin, iwork):
 
 
 @njit(cache=True)
-def _argmin(s, n, lanes):
-    """The first index of the smallest of s[:n] (insert step 4), via 8 lane minima."""
-    full = n // _BLOCK
-    for t in range(_BLOCK):
-        lanes[t] = s[0]
+def _argmin(s, n):
+    """The first index of the smallest of s[:n] (insert step 4): the first i with s[i] equal
+    to the smallest value by ``<`` from s[0] (−0.0 and +0.0 tie; NaN never wins; a NaN in
+    s[0] gives 0, what a plain ``<`` scan from slot 0 gives).
+
+    Two passes with four lanes in scalar variables (lanes in an array would be reloaded every
+    step, as the array may alias s): the lanes' minima, then the first block holding one."""
+    full = n // 4
+    f = s[0]
+    m0 = f
+    m1 = f
+    m2 = f
+    m3 = f
     for blk in range(full):
-        base = blk * _BLOCK
-        for t in range(_BLOCK):
-            v = s[base + t]
-            lanes[t] = v if v < lanes[t] else lanes[t]
-    lowest = lanes[0]
-    for t in range(1, _BLOCK):
-        lowest = lanes[t] if lanes[t] < lowest else lowest
-    for i in range(full * _BLOCK, n):
+        i = blk * 4
+        v0 = s[i]
+        v1 = s[i + 1]
+        v2 = s[i + 2]
+        v3 = s[i + 3]
+        m0 = v0 if v0 < m0 else m0
+        m1 = v1 if v1 < m1 else m1
+        m2 = v2 if v2 < m2 else m2
+        m3 = v3 if v3 < m3 else m3
+    lowest = m0
+    lowest = m1 if m1 < lowest else lowest
+    lowest = m2 if m2 < lowest else lowest
+    lowest = m3 if m3 < lowest else lowest
+    for i in range(full * 4, n):
         lowest = s[i] if s[i] < lowest else lowest
-    for i in range(n):
+    for blk in range(full):
+        i = blk * 4
+        if (s[i] == lowest) | (s[i + 1] == lowest) | (s[i + 2] == lowest) | (s[i + 3] == lowest):
+            for j in range(i, i + 4):
+                if s[j] == lowest:
+                    return j
+    for i in range(full * 4, n):
         if s[i] == lowest:
             return i
-    # NaN scores only: fall back to a plain scan.
-    slot = 0
-    for i in range(1, n):
-        if s[i] < s[slot]:
-            slot = i
-    return slot
+    return 0    # lowest is NaN: s[0] is
 
 
 @njit(cache=True)
@@ -423,6 +442,98 @@ def _lstsq_rows(A, Yk, k, p, m, Aw, Rw, Vw, beta):
                 beta[r, o] += f * Vw[r, j]
 
 
+_SPREAD = 1e-12
+"""The normal-equation fit needs every regressor column to vary: its centred sum of squares
+above this fraction of its raw one (a spread above 1e-6 of its root mean square)."""
+_PIVOT = 1e-6
+"""… and no column nearly a combination of the earlier ones: each Cholesky pivot of the
+centred Gram matrix above this fraction of its diagonal entry (the share of the column's
+variance the earlier columns leave unexplained). The correlation matrix's condition number is
+then below about d/_PIVOT, so β's rounding error stays far below 1e-9 of its size."""
+
+
+@njit(cache=True)
+def _fit_beta(A, Yk, k, p, m, Aw, Rw, Vw, beta, cen):
+    """β (p, m) of the least-squares fit A[:k, :p] β ≈ Yk[:k, :m], A's last column all ones.
+
+    Well-conditioned fits: centred normal equations, G β_s = c with G = Σ (a_t − ā)(a_t − ā)ᵀ
+    and c = Σ (a_t − ā)(y_t − ȳ) over the d = p − 1 slope columns, solved by Cholesky; the
+    intercept β_d = ȳ − āᵀβ_s (the unique least-squares solution, to rounding). Any column
+    with (almost) no spread (``_SPREAD``), any collinearity (``_PIVOT``) or a non-finite value
+    takes ``_lstsq_rows`` (QR + SVD, the minimum-norm solution of ``np.linalg.lstsq``), so
+    rank-deficient fits are those of numpy's rule exactly. ``cen`` (p − 1 + m,): the means.
+    """
+    d = p - 1
+    inv_k = 1.0 / k
+    for j in range(d):
+        s = 0.0
+        for t in range(k):
+            s += A[t, j]
+        cen[j] = s * inv_k
+    for o in range(m):
+        s = 0.0
+        for t in range(k):
+            s += Yk[t, o]
+        cen[d + o] = s * inv_k
+    ok = True
+    for a in range(d):
+        ca = cen[a]
+        for b in range(a + 1):
+            cb = cen[b]
+            s = 0.0
+            for t in range(k):
+                s += (A[t, a] - ca) * (A[t, b] - cb)
+            Rw[a, b] = s
+        raw = 0.0
+        for t in range(k):
+            raw += A[t, a] * A[t, a]
+        if not (Rw[a, a] > _SPREAD * raw and raw < np.inf):
+            ok = False
+            break
+        for o in range(m):
+            co = cen[d + o]
+            s = 0.0
+            for t in range(k):
+                s += (A[t, a] - ca) * (Yk[t, o] - co)
+            if not np.isfinite(s):
+                ok = False
+            beta[a, o] = s
+    if ok:
+        # Cholesky G = L Lᵀ (L in Vw's lower triangle).
+        for j in range(d):
+            v = Rw[j, j]
+            for i in range(j):
+                v -= Vw[j, i] * Vw[j, i]
+            if not v > _PIVOT * Rw[j, j]:
+                ok = False
+                break
+            ljj = np.sqrt(v)
+            Vw[j, j] = ljj
+            for r in range(j + 1, d):
+                w = Rw[r, j]
+                for i in range(j):
+                    w -= Vw[r, i] * Vw[j, i]
+                Vw[r, j] = w / ljj
+    if not ok:
+        _lstsq_rows(A, Yk, k, p, m, Aw, Rw, Vw, beta)
+        return
+    for o in range(m):
+        for j in range(d):                      # L z = c
+            w = beta[j, o]
+            for i in range(j):
+                w -= Vw[j, i] * beta[i, o]
+            beta[j, o] = w / Vw[j, j]
+        for j in range(d - 1, -1, -1):          # Lᵀ β_s = z
+            w = beta[j, o]
+            for i in range(j + 1, d):
+                w -= Vw[i, j] * beta[i, o]
+            beta[j, o] = w / Vw[j, j]
+        w = cen[d + o]
+        for j in range(d):
+            w -= cen[j] * beta[j, o]
+        beta[d, o] = w
+
+
 @njit(cache=True)
 def _scratch(work, iwork, N, K, d, m):
     """The scratch tuple of one row's query: views into the flat float scratch ``work``
@@ -444,13 +555,15 @@ def _scratch(work, iwork, N, K, d, m):
             work[o3:o4].reshape((kk, m)), work[o4:o5].reshape((kk, p)),
             work[o5:o6].reshape((p, p)), work[o6:o7].reshape((p, p)),
             work[o7:o8].reshape((p, m)), work[o8:o8 + d], iwork,
-            work[o8 + d:o8 + d + kk * m].reshape((kk, m)))
+            work[o8 + d:o8 + d + kk * m].reshape((kk, m)),
+            work[o8 + d + kk * m:o8 + d + kk * m + d + m])
 
 
 def _scratch_size(N: int, K: int, d: int, m: int) -> int:
     p = d + 1
     kk = max(K, p)
-    return N + (N + _BLOCK - 1) // _BLOCK + 2 * kk * p + 2 * kk * m + 2 * p * p + p * m + d
+    return (N + (N + _BLOCK - 1) // _BLOCK + 2 * kk * p + 2 * kk * m + 2 * p * p + p * m + 2 * d
+            + m)
 
 
 def _iscratch_size(N: int) -> int:
@@ -468,7 +581,8 @@ def _new_scratch(N, K, d, m):
     """A fresh scratch tuple (``_scratch`` of zeroed arrays of the sizes above)."""
     p = d + 1
     kk = max(K, p)
-    size = N + (N + _BLOCK - 1) // _BLOCK + 2 * kk * p + 2 * kk * m + 2 * p * p + p * m + d
+    size = (N + (N + _BLOCK - 1) // _BLOCK + 2 * kk * p + 2 * kk * m + 2 * p * p + p * m
+            + 2 * d + m)
     return _scratch(np.zeros(size), np.zeros(N + (N + _BLOCK - 1) // _BLOCK + 2,
                                              dtype=np.int64), N, K, d, m)
 
@@ -804,8 +918,8 @@ def _fit_row(XT, Y, kk, q, wrap, robust, misfit, out_y, out_grad, nb, fit, meas,
     d = XT.shape[0]
     m = Y.shape[1]
     p = d + 1
-    A, Yk, Aw, Rw, Vw, beta, qloc, iwork, Y0 = (sc[2], sc[3], sc[4], sc[5], sc[6], sc[7],
-                                                sc[8], sc[9], sc[10])
+    A, Yk, Aw, Rw, Vw, beta, qloc, iwork, Y0, cen = (sc[2], sc[3], sc[4], sc[5], sc[6], sc[7],
+                                                     sc[8], sc[9], sc[10], sc[11])
     flag = iwork.shape[0] - _HAVE_FIT
     same = iwork[flag] == kk + 1
     iwork[flag] = 0
@@ -856,7 +970,7 @@ def _fit_row(XT, Y, kk, q, wrap, robust, misfit, out_y, out_grad, nb, fit, meas,
             Y0[t, o] = v
             Yk[t, o] = v
     if not same:
-        _lstsq_rows(A, Yk, kk, p, m, Aw, Rw, Vw, beta)
+        _fit_beta(A, Yk, kk, p, m, Aw, Rw, Vw, beta, cen)
     iwork[flag] = kk + 1
     for o in range(m):
         s = 0.0
@@ -898,7 +1012,7 @@ def _query_batch(XT, IX, Y, fill, P, W, wrap, robust, misfit, K,
 
 @njit(cache=True)
 def _insert_row(XT, ix, W, Y, score, trace, n, x, y, misfit, keep, gain,
-                q_y, q_nb, q_cnt, q_fit, q_meas, lanes):
+                q_y, q_nb, q_cnt, q_fit, q_meas):
     """Insert (x, y) into one memory (XT (d, N), its index ``ix`` for weights W, Y (N, m),
     score, trace (N,), n samples) given the query at x (spec "Insert" steps 1–5); returns
     (slot, new sample count)."""
@@ -931,7 +1045,7 @@ def _insert_row(XT, ix, W, Y, score, trace, n, x, y, misfit, keep, gain,
         slot = n
         n = n + 1
     else:
-        slot = _argmin(score, N, lanes)
+        slot = _argmin(score, N)
     for j in range(d):                                    # step 5
         XT[j, slot] = x[j]
     _index_insert(ix, XT, slot, replaced, W)
@@ -944,7 +1058,7 @@ def _insert_row(XT, ix, W, Y, score, trace, n, x, y, misfit, keep, gain,
 
 @njit(cache=True)
 def _update_row(XT, ix, W, Y, score, trace, n, prev, err, x, y, misfit, keep, gain,
-                trace_decay, alpha, low, high, q_y, q_nb, q_cnt, q_fit, q_meas, lanes):
+                trace_decay, alpha, low, high, q_y, q_nb, q_cnt, q_fit, q_meas):
     """Spec "Update (err, x, y)" steps 1–4 on one memory (n samples, ``prev`` the slot of the
     last insertion) given the query at x; returns (slot, new sample count)."""
     m = Y.shape[1]
@@ -955,7 +1069,7 @@ def _update_row(XT, ix, W, Y, score, trace, n, prev, err, x, y, misfit, keep, ga
         if i != prev:
             trace[i] = 1.0
     slot, n = _insert_row(XT, ix, W, Y, score, trace, n, x, y, misfit, keep, gain,
-                          q_y, q_nb, q_cnt, q_fit, q_meas, lanes)  # step 3
+                          q_y, q_nb, q_cnt, q_fit, q_meas)  # step 3
     trace[slot] = 1.0
     for o in range(m):                                    # step 4
         eo = err[o]
@@ -971,14 +1085,13 @@ def _update_row(XT, ix, W, Y, score, trace, n, prev, err, x, y, misfit, keep, ga
 def _insert_batch(XT, IX, W, Y, score, trace, fill, last, x, y, active, misfit, keep, gain,
                   q_y, q_nb, q_cnt, q_fit, q_meas, slots):
     """Spec "Insert (x, y)" for every active row, given the query at x."""
-    lanes = np.empty(_BLOCK)
     for b in range(XT.shape[0]):
         if not active[b]:
             slots[b] = -1
             continue
         slot, fill[b] = _insert_row(XT[b], IX[b], W, Y[b], score[b], trace[b], fill[b], x[b],
                                     y[b], misfit, keep, gain, q_y[b], q_nb[b], q_cnt[b],
-                                    q_fit[b], q_meas[b], lanes)
+                                    q_fit[b], q_meas[b])
         last[b] = slot
         slots[b] = slot
 
@@ -987,7 +1100,6 @@ def _insert_batch(XT, IX, W, Y, score, trace, fill, last, x, y, active, misfit, 
 def _update_batch(XT, IX, W, Y, score, trace, fill, last, err, x, y, active, misfit, keep,
                   gain, trace_decay, alpha, low, high, q_y, q_nb, q_cnt, q_fit, q_meas, slots):
     """Spec "Update (err, x, y)" steps 1–4 for every active row, given the query at x."""
-    lanes = np.empty(_BLOCK)
     for b in range(XT.shape[0]):
         if not active[b]:
             slots[b] = -1
@@ -995,7 +1107,7 @@ def _update_batch(XT, IX, W, Y, score, trace, fill, last, err, x, y, active, mis
         slot, fill[b] = _update_row(XT[b], IX[b], W, Y[b], score[b], trace[b], fill[b],
                                     last[b], err[b], x[b], y[b], misfit, keep, gain,
                                     trace_decay, alpha, low, high, q_y[b], q_nb[b], q_cnt[b],
-                                    q_fit[b], q_meas[b], lanes)
+                                    q_fit[b], q_meas[b])
         last[b] = slot
         slots[b] = slot
 

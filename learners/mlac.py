@@ -87,7 +87,7 @@ class Mlac(ActorCritic):
     """Model-learning actor-critic (spec "One MLAC step"); see the module docstring."""
 
     Config = MlacConfig
-    VERSION = "1"
+    VERSION = "2"  # 2: LLR fits by the centred normal equations (llr._fit_beta)
 
     def __init__(self, config: MlacConfig, state_spec: ArraySpec, action_spec: ArraySpec,
                  rngs: Sequence[np.random.Generator],

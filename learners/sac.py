@@ -154,7 +154,7 @@ class ActorCritic:
     """What SAC and MLAC share: actor and critic LLRs, exploration, the critic's TD step."""
 
     Config: ClassVar[type] = SacConfig
-    VERSION: ClassVar[str] = "1"
+    VERSION: ClassVar[str] = "2"  # 2: LLR fits by the centred normal equations
     _fused_base: ClassVar[type | None] = None
     """The class whose ``act``/``update`` the compiled loop mirrors (Sac, Mlac); a subclass
     that overrides one of them gets the Python loop."""
@@ -283,7 +283,7 @@ class Sac(ActorCritic):
     """Standard actor-critic with LLR actor and critic (spec "SAC baseline")."""
 
     Config = SacConfig
-    VERSION = "1"
+    VERSION = "2"  # 2: LLR fits by the centred normal equations (llr._fit_beta)
 
     def update(self, transition: Transition) -> dict[str, np.ndarray]:
         """Critic TD update, then actor update(δ · Δu, x_k, u_k) unless in the final trial."""

@@ -99,12 +99,11 @@ def test_requery_equals_a_fresh_query_after_one_update(N, fill, indexed):
         # the critic update of step k, at a point near q (often a neighbour's slot moves)
         x = q + rng.normal(0, 0.05, 2)
         (cx, sx), qx = _query(llr, x, L._new_scratch(N, 15, 2, 1), ix)
-        lanes = np.empty(8)
         slot, n = L._update_row(llr.XT[0], ix, llr._W, llr.Y[0], llr.score[0], llr.trace[0],
                                 prev_n,
                                 int(llr.last[0]), np.array([0.3]), x, np.array([0.5]), False,
                                 0.95, 0.05, llr.spec.trace_decay, 0.3, llr._low, llr._high,
-                                qx[0], qx[2], cx, qx[3], qx[4], lanes)
+                                qx[0], qx[2], cx, qx[3], qx[4])
         llr.fill[0], llr.last[0] = n, slot
         moved_neighbour += slot in prev[2][:min(prev_n, 15)]
         # step k + 1: the query at the same point, fresh and brought up to date

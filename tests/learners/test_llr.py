@@ -301,6 +301,119 @@ def test_lstsq_small_integer_matrices(data):
     _check_lstsq(A, np.array(y, dtype=float)[:, None])
 
 
+def _fit(A, Y):
+    """``_fit_beta``: the fit the queries use (normal equations, else ``_lstsq_rows``)."""
+    k, p = A.shape
+    m = Y.shape[1]
+    beta = np.zeros((p, m))
+    L._fit_beta(A, Y.copy(), k, p, m, np.zeros((k, p)), np.zeros((p, p)), np.zeros((p, p)),
+                beta, np.zeros(p - 1 + m))
+    return beta
+
+
+def _check_fit(A, Y, tol=1e-9):
+    ours = _fit(A, Y)
+    ref = np.linalg.lstsq(A, Y, rcond=None)[0]
+    scale = max(1.0, np.abs(ref).max())
+    np.testing.assert_allclose(ours, ref, rtol=0, atol=tol * scale)
+
+
+@pytest.mark.parametrize("p", [1, 2, 3, 4])
+def test_fit_full_rank_matches_numpy(p):
+    rng = np.random.default_rng(10 + p)
+    for trial in range(300):
+        k = int(rng.integers(p, 26))
+        A = rng.normal(size=(k, p)) * rng.uniform(0.01, 30, p) + rng.uniform(-50, 50, p)
+        A[:, -1] = 1.0
+        _check_fit(A, rng.normal(size=(k, 2)))
+
+
+def test_fit_of_the_memories_inputs_matches_numpy():
+    """Regressors as queries build them: a wrapped angle difference near 0, a raw velocity far
+    from 0 (a strongly uncentred column) and, for the process model, an action."""
+    rng = np.random.default_rng(3)
+    for trial in range(500):
+        k = int(rng.integers(4, 26))
+        A = np.column_stack([rng.normal(0, 0.05, k), rng.normal(-30, 0.5, k),
+                             rng.uniform(-10, 10, k), np.ones(k)])
+        if trial % 2:
+            A = A[:, [0, 1, 3]]
+        _check_fit(A, rng.normal(size=(k, 2)) + A[:, :1] * 40)
+
+
+@pytest.mark.parametrize("case", ["constant", "rows", "equal", "zero", "line", "near"])
+def test_fit_rank_deficient_is_the_svd_path_bit_for_bit(case):
+    """Columns without spread or (nearly) collinear ones take ``_lstsq_rows``: numpy's
+    minimum-norm rule exactly, not the normal equations."""
+    rng = np.random.default_rng(len(case))
+    for trial in range(100):
+        k = int(rng.integers(4, 20))
+        A = np.column_stack([rng.uniform(-1, 1, k), rng.uniform(-10, 10, k),
+                             rng.uniform(-10, 10, k), np.ones(k)])
+        if case == "constant":   # saturated action: u column constant, collinear with bias
+            A[:, 2] = 10.0
+        elif case == "rows":     # duplicated samples
+            A[:] = A[0]
+        elif case == "equal":    # two equal columns
+            A[:, 1] = A[:, 0]
+        elif case == "zero":
+            A[:, 0] = 0.0
+        elif case == "line":     # samples on a line
+            A[:, 1] = 3.0 * A[:, 0] - 1.0
+            A[:, 2] = -2.0 * A[:, 0]
+        else:                    # collinear up to 1e-9 of the spread: below _PIVOT
+            A[:, 1] = 3.0 * A[:, 0] + 1e-9 * rng.uniform(-1, 1, k)
+        Y = rng.normal(size=(k, 2))
+        np.testing.assert_array_equal(_fit(A, Y), _lstsq(A, Y))
+        if case != "near":       # near-singular: β itself is ill-determined
+            _check_fit(A, Y)
+
+
+@pytest.mark.parametrize("where", ["A", "Y"])
+@pytest.mark.parametrize("value", [np.nan, np.inf])
+def test_fit_non_finite_is_the_svd_path(where, value):
+    rng = np.random.default_rng(7)
+    A = np.column_stack([rng.normal(size=(12, 2)), np.ones(12)])
+    Y = rng.normal(size=(12, 1))
+    (A if where == "A" else Y)[5, 0] = value
+    np.testing.assert_array_equal(_fit(A, Y), _lstsq(A, Y))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(4, 12).flatmap(lambda k: st.tuples(
+    st.lists(st.lists(st.integers(-3, 3), min_size=3, max_size=3), min_size=k, max_size=k),
+    st.lists(st.integers(-5, 5), min_size=k, max_size=k))))
+def test_fit_small_integer_matrices(data):
+    """Small integer regressors: often singular or ill-conditioned, so both paths."""
+    rows, y = data
+    A = np.column_stack([np.array(rows, dtype=float), np.ones(len(rows))])
+    _check_fit(A, np.array(y, dtype=float)[:, None])
+
+
+def _first_lowest(s):
+    """Insert step 4's slot, by definition: the first index of the smallest score by ``<``
+    from slot 0 (so NaN never wins, and a NaN in slot 0 keeps slot 0), ties (−0.0 == +0.0)
+    to the lower slot."""
+    slot = 0
+    for i in range(1, len(s)):
+        if s[i] < s[slot]:
+            slot = i
+    lowest = s[slot]
+    return next((i for i in range(len(s)) if s[i] == lowest), slot)
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.lists(st.sampled_from([0.0, -0.0, 1.0, -1.0, 2.5, np.nan, np.inf, -np.inf, 1e-300]),
+                min_size=1, max_size=40),
+       st.integers(0, 2100), st.integers(0, 2**32 - 1))
+def test_lowest_score_slot_is_the_first_smallest(values, n, seed):
+    rng = np.random.default_rng(seed)
+    s = np.array(values) if n < len(values) else np.concatenate(
+        [rng.choice(values, n - len(values)), values])
+    rng.shuffle(s)
+    assert L._argmin(s, len(s)) == _first_lowest(s)
+
+
 # --------------------------------------------------------------------------------------------
 # Query
 # --------------------------------------------------------------------------------------------

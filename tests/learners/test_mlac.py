@@ -86,7 +86,7 @@ def memories(learner):
 def test_protocol_and_version(name):
     _, _, learner = make(name, [0, 1])
     assert isinstance(learner, Learner)
-    assert LEARNERS[name].VERSION == "1"
+    assert LEARNERS[name].VERSION == "2"
     assert LEARNERS[name].Config is (MlacConfig if name == "mlac" else SacConfig)
 
 
