@@ -242,63 +242,13 @@ def test_wrap_matches_reference_and_bench():
 
 
 def _lstsq(A, Y):
+    """``_lstsq_rows``: QR + Jacobi SVD, ``np.linalg.lstsq``'s minimum-norm rule."""
     k, p = A.shape
     m = Y.shape[1]
-    Yk = Y.copy()
     beta = np.zeros((p, m))
-    L._lstsq_rows(A, Yk, k, p, m, np.zeros((k, p)), np.zeros((p, p)), np.zeros((p, p)), beta)
+    L._lstsq_rows(A, Y.copy(), k, p, m, np.zeros((k, p)), np.zeros((p, p)), np.zeros((p, p)),
+                  beta)
     return beta
-
-
-def _check_lstsq(A, Y, tol=1e-9):
-    ours = _lstsq(A, Y)
-    ref = np.linalg.lstsq(A, Y, rcond=None)[0]
-    scale = max(1.0, np.abs(ref).max())
-    np.testing.assert_allclose(ours, ref, rtol=0, atol=tol * scale)
-
-
-@pytest.mark.parametrize("p", [1, 2, 3, 4])
-def test_lstsq_full_rank_matches_numpy(p):
-    rng = np.random.default_rng(p)
-    for trial in range(300):
-        k = int(rng.integers(p, 26))
-        A = rng.normal(size=(k, p)) * rng.uniform(0.01, 30, p)
-        A[:, -1] = 1.0
-        _check_lstsq(A, rng.normal(size=(k, 2)))
-
-
-def test_lstsq_rank_deficient_is_min_norm():
-    rng = np.random.default_rng(1)
-    for trial in range(200):
-        k = int(rng.integers(4, 20))
-        A = np.column_stack([rng.uniform(-1, 1, k), rng.uniform(-10, 10, k),
-                             rng.uniform(-10, 10, k), np.ones(k)])
-        case = trial % 5
-        if case == 0:            # saturated action: u column constant, collinear with bias
-            A[:, 2] = 10.0
-        elif case == 1:          # duplicated samples: all rows equal
-            A[:] = A[0]
-        elif case == 2:          # two equal columns
-            A[:, 1] = A[:, 0]
-        elif case == 3:          # a zero column
-            A[:, 0] = 0.0
-        else:                    # samples on a line
-            A[:, 1] = 3.0 * A[:, 0] - 1.0
-            A[:, 2] = -2.0 * A[:, 0]
-        Y = rng.normal(size=(k, 2))
-        _check_lstsq(A, Y)
-        assert np.linalg.matrix_rank(A) < 4
-
-
-@settings(max_examples=300, deadline=None)
-# k >= d + 1 = 4 rows: the kernel's precondition (fewer neighbours never reach the fit).
-@given(st.integers(4, 12).flatmap(lambda k: st.tuples(
-    st.lists(st.lists(st.integers(-3, 3), min_size=3, max_size=3), min_size=k, max_size=k),
-    st.lists(st.integers(-5, 5), min_size=k, max_size=k))))
-def test_lstsq_small_integer_matrices(data):
-    rows, y = data
-    A = np.column_stack([np.array(rows, dtype=float), np.ones(len(rows))])
-    _check_lstsq(A, np.array(y, dtype=float)[:, None])
 
 
 def _fit(A, Y):
@@ -311,21 +261,48 @@ def _fit(A, Y):
     return beta
 
 
-def _check_fit(A, Y, tol=1e-9):
-    ours = _fit(A, Y)
+SOLVERS = {"lstsq_rows": _lstsq, "fit_beta": _fit}
+
+
+def _check(solve, A, Y, tol=1e-9):
     ref = np.linalg.lstsq(A, Y, rcond=None)[0]
     scale = max(1.0, np.abs(ref).max())
-    np.testing.assert_allclose(ours, ref, rtol=0, atol=tol * scale)
+    np.testing.assert_allclose(solve(A, Y), ref, rtol=0, atol=tol * scale)
 
 
+RANK_DEFICIENT = ("constant", "rows", "equal", "zero", "line")
+
+
+def _rank_deficient(case, rng):
+    """Regressors (k, 4) of rank < 4 (or, ``near``, collinear up to 1e-9 of the spread)."""
+    k = int(rng.integers(4, 20))
+    A = np.column_stack([rng.uniform(-1, 1, k), rng.uniform(-10, 10, k),
+                         rng.uniform(-10, 10, k), np.ones(k)])
+    if case == "constant":       # saturated action: u column constant, collinear with bias
+        A[:, 2] = 10.0
+    elif case == "rows":         # duplicated samples: all rows equal
+        A[:] = A[0]
+    elif case == "equal":        # two equal columns
+        A[:, 1] = A[:, 0]
+    elif case == "zero":         # a zero column
+        A[:, 0] = 0.0
+    elif case == "line":         # samples on a line
+        A[:, 1] = 3.0 * A[:, 0] - 1.0
+        A[:, 2] = -2.0 * A[:, 0]
+    else:                        # near: below _fit_beta's _PIVOT
+        A[:, 1] = 3.0 * A[:, 0] + 1e-9 * rng.uniform(-1, 1, k)
+    return A, rng.normal(size=(k, 2))
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
 @pytest.mark.parametrize("p", [1, 2, 3, 4])
-def test_fit_full_rank_matches_numpy(p):
-    rng = np.random.default_rng(10 + p)
+def test_full_rank_fit_matches_numpy(solver, p):
+    rng = np.random.default_rng(p)
     for trial in range(300):
         k = int(rng.integers(p, 26))
         A = rng.normal(size=(k, p)) * rng.uniform(0.01, 30, p) + rng.uniform(-50, 50, p)
         A[:, -1] = 1.0
-        _check_fit(A, rng.normal(size=(k, 2)))
+        _check(SOLVERS[solver], A, rng.normal(size=(k, 2)))
 
 
 def test_fit_of_the_memories_inputs_matches_numpy():
@@ -338,35 +315,26 @@ def test_fit_of_the_memories_inputs_matches_numpy():
                              rng.uniform(-10, 10, k), np.ones(k)])
         if trial % 2:
             A = A[:, [0, 1, 3]]
-        _check_fit(A, rng.normal(size=(k, 2)) + A[:, :1] * 40)
+        _check(_fit, A, rng.normal(size=(k, 2)) + A[:, :1] * 40)
 
 
-@pytest.mark.parametrize("case", ["constant", "rows", "equal", "zero", "line", "near"])
+@pytest.mark.parametrize("case", RANK_DEFICIENT)
+def test_lstsq_rank_deficient_is_min_norm(case):
+    rng = np.random.default_rng(1)
+    for trial in range(40):
+        A, Y = _rank_deficient(case, rng)
+        _check(_lstsq, A, Y)
+        assert np.linalg.matrix_rank(A) < 4
+
+
+@pytest.mark.parametrize("case", [*RANK_DEFICIENT, "near"])
 def test_fit_rank_deficient_is_the_svd_path_bit_for_bit(case):
     """Columns without spread or (nearly) collinear ones take ``_lstsq_rows``: numpy's
     minimum-norm rule exactly, not the normal equations."""
     rng = np.random.default_rng(len(case))
     for trial in range(100):
-        k = int(rng.integers(4, 20))
-        A = np.column_stack([rng.uniform(-1, 1, k), rng.uniform(-10, 10, k),
-                             rng.uniform(-10, 10, k), np.ones(k)])
-        if case == "constant":   # saturated action: u column constant, collinear with bias
-            A[:, 2] = 10.0
-        elif case == "rows":     # duplicated samples
-            A[:] = A[0]
-        elif case == "equal":    # two equal columns
-            A[:, 1] = A[:, 0]
-        elif case == "zero":
-            A[:, 0] = 0.0
-        elif case == "line":     # samples on a line
-            A[:, 1] = 3.0 * A[:, 0] - 1.0
-            A[:, 2] = -2.0 * A[:, 0]
-        else:                    # collinear up to 1e-9 of the spread: below _PIVOT
-            A[:, 1] = 3.0 * A[:, 0] + 1e-9 * rng.uniform(-1, 1, k)
-        Y = rng.normal(size=(k, 2))
+        A, Y = _rank_deficient(case, rng)
         np.testing.assert_array_equal(_fit(A, Y), _lstsq(A, Y))
-        if case != "near":       # near-singular: β itself is ill-determined
-            _check_fit(A, Y)
 
 
 @pytest.mark.parametrize("where", ["A", "Y"])
@@ -379,15 +347,17 @@ def test_fit_non_finite_is_the_svd_path(where, value):
     np.testing.assert_array_equal(_fit(A, Y), _lstsq(A, Y))
 
 
+@pytest.mark.parametrize("solver", SOLVERS)
 @settings(max_examples=300, deadline=None)
-@given(st.integers(4, 12).flatmap(lambda k: st.tuples(
+# k >= d + 1 = 4 rows: the kernel's precondition (fewer neighbours never reach the fit).
+# Small integer regressors: often singular or ill-conditioned, so both of _fit_beta's paths.
+@given(data=st.integers(4, 12).flatmap(lambda k: st.tuples(
     st.lists(st.lists(st.integers(-3, 3), min_size=3, max_size=3), min_size=k, max_size=k),
     st.lists(st.integers(-5, 5), min_size=k, max_size=k))))
-def test_fit_small_integer_matrices(data):
-    """Small integer regressors: often singular or ill-conditioned, so both paths."""
+def test_fit_of_small_integer_matrices(solver, data):
     rows, y = data
     A = np.column_stack([np.array(rows, dtype=float), np.ones(len(rows))])
-    _check_fit(A, np.array(y, dtype=float)[:, None])
+    _check(SOLVERS[solver], A, np.array(y, dtype=float)[:, None])
 
 
 def _first_lowest(s):
