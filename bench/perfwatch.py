@@ -33,12 +33,11 @@ catches a 2x slowdown (+100 %) with margin."""
 STATISTIC = "min"
 """The statistic compared: the fastest round's CPU time (``time.process_time``).
 
-Measured on the 2-core machine beside three busy processes (docs/performance.md): between
-runs of unchanged code the LLR query benchmark's wall-clock median moved by up to +39 %, its
-CPU-time median by up to +24 % (the two cores share caches and memory), its CPU-time minimum
-by under 6 % (157-166 us over six runs). Other processes on the cores (the test suite's
-second worker, another job of the night) thus barely move it; a slower code path moves every
-round, the fastest included."""
+With other processes busy on the 2-core machine (the test suite's second worker, another
+job of the night), runs of unchanged code moved the LLR query benchmark's wall-clock median by
+tens of percent, its CPU-time median less (the cores share caches and memory), its CPU-time
+minimum by a few percent (the figures are in the speed issue's notes); a slower code path moves
+every round, the fastest included."""
 ENV_ENABLE = "REWARDLAB_NIGHTLY_PERF"
 """``1`` makes ``rewardlab nightly`` run the benchmarks too (off by default: a few minutes)."""
 
