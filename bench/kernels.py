@@ -34,9 +34,22 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
+import numba
 import numpy as np
 
 ENV = "REWARDLAB_FUSED"
+
+
+def row_kernel(fn: Callable) -> Callable:
+    """``numba.njit(cache=True)`` for a kernel that allocates nothing and returns no array
+    (numba then refuses to compile one that does): it takes its arrays from its caller, which
+    holds them for the call, so it is compiled without NRT reference counting (numba's
+    ``_nrt=False``). A compiled trial loop calls such kernels many times per step, and numba
+    increments and decrements (atomically) the count of every array argument at every call it
+    cannot prove redundant: on the LLR learners that was about an eighth of a step, on the
+    navigation loop about a third (``perf``; docs/performance.md). Same operations otherwise,
+    so the same bits."""
+    return numba.njit(cache=True, _nrt=False)(fn)
 
 
 @dataclass(frozen=True, eq=False)

@@ -44,6 +44,7 @@ from typing import Any
 import numba
 import numpy as np
 
+from bench import kernels
 from bench.errors import ConfigError
 from bench.types import ArraySpec, Transition
 from learners.tiles import TileCoder
@@ -296,7 +297,7 @@ class DiscountedAC(_ActorCritic):
     average = False
 
 
-@numba.njit(cache=True, inline="always")
+@kernels.row_kernel
 def _act_row(idx, th_mu, th_sig, p, center, half, eps, explore, a_out, mu_out, sig_out,
              tanh_out, sgm_out, u_out):  # pragma: no cover - jit
     """One row of ``_act_rows``: idx (n,), th_* (m, F), the rest (m,)."""
@@ -335,7 +336,7 @@ def _act_rows(idx, th_mu, th_sig, p, center, half, eps, explore, a_out, mu_out, 
                  mu_out[i], sig_out[i], tanh_out[i], sgm_out[i], u_out[i])
 
 
-@numba.njit(cache=True, inline="always")
+@kernels.row_kernel
 def _update_row(idx, idx1, reward, explore, w, th_mu, th_sig, rbar, z_w, z_mu, z_sig, a_s,
                 mu_s, sig_s, tanh_s, sgm_s, half, p):  # pragma: no cover - jit
     """One (active) row of ``_update_rows``; ``rbar`` is the row's (1,) view. Returns δ."""

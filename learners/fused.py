@@ -44,7 +44,7 @@ def _clip(v, lo, hi):  # pragma: no cover - jit
     return w if w < hi else hi
 
 
-@njit(cache=True, inline="always")
+@kernels.row_kernel
 def _critic_x(XT, ix, Y, fill, x, W, wrap, robust, misfit, K, y, g, nb, fit, meas, sc, reuse,
               prev, prev_n, slot, prev_nb, prev_meas):  # pragma: no cover - jit
     """The critic's query at x_k: ``_requery_row`` from the previous query at x_{k+1} (its

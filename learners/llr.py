@@ -79,6 +79,8 @@ from typing import Literal
 import numpy as np
 from numba import njit
 
+from bench import kernels
+
 TWO_PI = 2.0 * np.pi
 EPS = float(np.finfo(np.float64).eps)
 
@@ -112,7 +114,7 @@ def _wrap(a):
     return a - TWO_PI * np.ceil((a - np.pi) / TWO_PI)
 
 
-@njit(cache=True)
+@kernels.row_kernel
 def _distances(q, XT, n, W, wrap, dist):
     """dist[i] = Σ_j |W_j (q_j − x_ij)| for i < n, wrapping columns wrapped (query step 2).
 
@@ -179,7 +181,7 @@ def _insert_sorted(meas, nb, pos, di, i):
     nb[pos] = i
 
 
-@njit(cache=True)
+@kernels.row_kernel
 def _smallest(values, n, kk, meas, nb, bound, first, stride):
     """Insertion-select the kk smallest of the candidates ``values[i] <= bound`` (i < n) in
     index order, by (value, index), into meas/nb; blocks of ``stride`` whose ``first`` entry
@@ -211,7 +213,7 @@ def _select(dist, n, kk, meas, nb, bmin):
                         np.empty(n + (n + _BLOCK - 1) // _BLOCK + 1, dtype=np.int64))
 
 
-@njit(cache=True)
+@kernels.row_kernel
 def _select_into(dist, n, kk, meas, nb, bmin, iwork):
     """The kk nearest (query step 3): the kk smallest of dist[:n] by (distance, index) into
     meas[:kk] / nb[:kk], ascending; returns kk (fewer only if distances are NaN).
@@ -299,7 +301,7 @@ def _select_into(dist, n, kk, meas, nb, bmin, iwork):
     return cnt
 
 
-@njit(cache=True)
+@kernels.row_kernel
 def _argmin(s, n):
     """The first index of the smallest of s[:n] (insert step 4): the first i with s[i] equal
     to the smallest value by ``<`` from s[0] (−0.0 and +0.0 tie; NaN never wins; a NaN in
@@ -341,7 +343,7 @@ def _argmin(s, n):
     return 0    # lowest is NaN: s[0] is
 
 
-@njit(cache=True)
+@kernels.row_kernel
 def _lstsq_rows(A, Yk, k, p, m, Aw, Rw, Vw, beta):
     """Minimum-norm least squares β (p, m) of A[:k, :p] β ≈ Yk[:k, :m], like ``np.linalg.lstsq``.
 
@@ -452,7 +454,7 @@ variance the earlier columns leave unexplained). The correlation matrix's condit
 then below about d/_PIVOT, so β's rounding error stays far below 1e-9 of its size."""
 
 
-@njit(cache=True)
+@kernels.row_kernel
 def _fit_beta(A, Yk, k, p, m, Aw, Rw, Vw, beta, cen):
     """β (p, m) of the least-squares fit A[:k, :p] β ≈ Yk[:k, :m], A's last column all ones.
 
@@ -706,7 +708,7 @@ def _link(ix, N, C, slot, c):
     ix[H + C + 2 * N + slot] = c
 
 
-@njit(cache=True)
+@kernels.row_kernel
 def _index_build(ix, XT, n, W):
     """Index the n samples (state ``_IX_ON``), or switch the index off if one is not finite."""
     N = XT.shape[1]
@@ -722,7 +724,7 @@ def _index_build(ix, XT, n, W):
     ix[0] = _IX_ON
 
 
-@njit(cache=True)
+@kernels.row_kernel
 def _index_insert(ix, XT, slot, replaced, W):
     """Keep the index up to date after ``XT[:, slot]`` was written (``replaced``: the slot held
     a sample before)."""
@@ -761,7 +763,7 @@ def _gap(p, c, lo_open, hi_open):
     return g if g > 0.0 else 0.0
 
 
-@njit(cache=True)
+@kernels.row_kernel
 def _index_select(ix, XT, q, W, wrap, kk, meas, nb):
     """The kk nearest by (distance, slot) through the index (see above); returns kk, or −1 if
     the rings would wrap around the circle (the caller then scans).
@@ -817,7 +819,7 @@ def _index_select(ix, XT, q, W, wrap, kk, meas, nb):
         r += 1
 
 
-@njit(cache=True)
+@kernels.row_kernel
 def _query_row(XT, ix, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, nb, fit, meas,
                sc):
     """Query one memory (inputs XT (d, N), its index ``ix``, outputs Y (N, m), n samples) at
@@ -851,7 +853,7 @@ def _query_row(XT, ix, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, nb,
     return _fit_row(XT, Y, kk, q, wrap, robust, misfit, out_y, out_grad, nb, fit, meas, sc)
 
 
-@njit(cache=True)
+@kernels.row_kernel
 def _requery_row(XT, ix, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, nb, fit, meas,
                  sc, prev_n, slot):
     """``_query_row`` at the point of the previous query on this scratch, after one insertion
@@ -906,7 +908,7 @@ def _same_bits(a, b):
     return a == b and (a != 0.0 or np.copysign(1.0, a) == np.copysign(1.0, b))
 
 
-@njit(cache=True)
+@kernels.row_kernel
 def _fit_row(XT, Y, kk, q, wrap, robust, misfit, out_y, out_grad, nb, fit, meas, sc):
     """Query steps 4–6 given the kk nearest (``nb``, ``meas``); returns (count, status).
     ``out_y``/``out_grad`` are zero on entry.
@@ -1010,7 +1012,7 @@ def _query_batch(XT, IX, Y, fill, P, W, wrap, robust, misfit, K,
             out_status[s, b] = status
 
 
-@njit(cache=True)
+@kernels.row_kernel
 def _insert_row(XT, ix, W, Y, score, trace, n, x, y, misfit, keep, gain,
                 q_y, q_nb, q_cnt, q_fit, q_meas):
     """Insert (x, y) into one memory (XT (d, N), its index ``ix`` for weights W, Y (N, m),
@@ -1056,7 +1058,7 @@ def _insert_row(XT, ix, W, Y, score, trace, n, x, y, misfit, keep, gain,
     return slot, n
 
 
-@njit(cache=True)
+@kernels.row_kernel
 def _update_row(XT, ix, W, Y, score, trace, n, prev, err, x, y, misfit, keep, gain,
                 trace_decay, alpha, low, high, q_y, q_nb, q_cnt, q_fit, q_meas):
     """Spec "Update (err, x, y)" steps 1–4 on one memory (n samples, ``prev`` the slot of the

@@ -21,6 +21,7 @@ from collections.abc import Sequence
 import numba
 import numpy as np
 
+from bench import kernels
 from bench.errors import ConfigError
 from bench.types import ArraySpec
 
@@ -102,7 +103,7 @@ class TileCoder:
         return out
 
 
-@numba.njit(cache=True, inline="always")
+@kernels.row_kernel
 def _tile_row(x, dims, low, scale, wrap, tiles, bins, strides, offsets, per_tiling, bias,
               n_features, out):  # pragma: no cover - jit
     """The active features of one row x (d,) into out (n_active,): ``indices`` of one row

@@ -295,7 +295,7 @@ def _wrap(a):  # pragma: no cover - jit
     return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
 
 
-@numba.njit(cache=True, inline="always")
+@kernels.row_kernel
 def _step_row(x, u, out, p, obstacles):  # pragma: no cover - jit
     """One row of ``_step_rows``: writes the next state, returns (goal, collision) as 0/1.
     The plant's step and the compiled trial loop (learners/fused_nav.py) both call it."""
@@ -341,7 +341,7 @@ def _step_rows(x, u, out, goal, collision, p, obstacles):  # pragma: no cover - 
         goal[i], collision[i] = _step_row(x[i], u[i], out[i], p, obstacles)
 
 
-@numba.njit(cache=True)
+@kernels.row_kernel
 def _ray(px, py, c, s, half, obstacles, obs_r, max_range):  # pragma: no cover - jit
     """Distance along the unit ray (c, s) from (px, py) to the first wall or cylinder."""
     best = max_range
@@ -367,7 +367,7 @@ def _ray(px, py, c, s, half, obstacles, obs_r, max_range):  # pragma: no cover -
     return max(best, 0.0)
 
 
-@numba.njit(cache=True, inline="always")
+@kernels.row_kernel
 def _observe_row(x, out, half, obstacles, obs_r, sectors, rays, max_range):  # pragma: no cover
     """One row of ``_observe_rows`` (the plant's observe and the compiled loop call it)."""
     per = rays // sectors if sectors > 0 else 1

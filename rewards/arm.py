@@ -162,7 +162,7 @@ def _wrap(a):  # pragma: no cover - jit
     return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
 
 
-@numba.njit(cache=True, inline="always")
+@kernels.row_kernel
 def _setpoint_row(params, flags, x, u, x_next, parts):  # pragma: no cover - jit
     """One row of ``_SetPoint.__call__`` and ``components`` with the kernel's parameters
     (target, q, p; flags: shape, state, P ≠ 0, wrap per state): writes the components
@@ -199,7 +199,7 @@ def _setpoint_row(params, flags, x, u, x_next, parts):  # pragma: no cover - jit
     return r
 
 
-@numba.njit(cache=True, inline="always")
+@kernels.row_kernel
 def _setpoint_action_gradient(params, n, u, out):  # pragma: no cover - jit
     """``_SetPoint.action_gradient`` of one row: ∂ρ/∂u_j = (−2 p_j) u_j."""
     for j in range(u.shape[0]):

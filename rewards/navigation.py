@@ -59,7 +59,7 @@ def _distance_bearing(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return d, b
 
 
-@numba.njit(cache=True, inline="always")
+@kernels.row_kernel
 def _distance_bearing_row(x):  # pragma: no cover - jit
     """Distance and bearing (robot frame, (−π, π]) to the goal of one state row."""
     dx = x[3] - x[0]
@@ -86,7 +86,7 @@ def _clip(v, lo, hi):  # pragma: no cover - jit
     return w if w < hi else hi
 
 
-@numba.njit(cache=True, inline="always")
+@kernels.row_kernel
 def _robotis_row(p, x_next, omega, goal, collision, out):  # pragma: no cover - jit
     """The ROBOTIS parts of one row (module docstring) into out (heading_distance, goal,
     collision); p = (scale, goal_reward, collision_reward, yaw_gain, round_yaw,
@@ -116,7 +116,7 @@ def _robotis_rows(p, x_next, omega, goal, collision, out):  # pragma: no cover -
         _robotis_row(p, x_next[i], omega[i], goal[i], collision[i], out[:, i])
 
 
-@numba.njit(cache=True, inline="always")
+@kernels.row_kernel
 def _nav_row(kind, p, x, u, x_next, goal, collision, parts):  # pragma: no cover - jit
     """One row of the reward ``kind`` (SPARSE, SHAPED, ROBOTIS): its parts into ``parts``
     in ``terms``' order, returns their sum from 0 in that order (``__call__``)."""
