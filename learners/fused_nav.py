@@ -8,38 +8,29 @@ runner's storage, divergence check and diagnostic means. It calls the row kernel
 path's batched calls loop over, so both give the same arrays bit for bit
 (``tests/harness/test_fused.py``).
 
-A reached goal is respawned by the plant's Python ``draw_goal`` (from the row's generator,
-with Python's ``math.hypot``, which is not libm's), called back from the compiled loop
-(``objmode``): the same draws in the same order as ``Unicycle.step_events``.
+A reached goal is respawned by the plant's ``_draw_goal_row`` with the row's generator (numba's
+``Generator.integers`` draws numpy's numbers and advances the same state): the same draws in
+the same order as ``Unicycle.step_events``.
 """
 
 from __future__ import annotations
 
-import itertools
+import math
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from numba import njit, objmode
+from numba import njit
 
 from bench import kernels
 from learners.differential_ac import _act_row, _update_row
 from learners.tiles import _tile_row
-from plants.unicycle import _observe_row, _step_row
+from plants.unicycle import _draw_goal_row, _observe_row, _step_row, no_goal_error
 from rewards.navigation import _nav_row
 
 _DEPS = kernels.source_digest("learners.differential_ac", "learners.tiles", "plants.unicycle",
                               "rewards.navigation")
 """The sources this loop's compiled code comes from (see ``kernels.source_digest``)."""
-
-_PLANTS: dict[int, Any] = {}
-"""The plants of the running loops, by key (the compiled loop calls back ``draw_goal``)."""
-_KEYS = itertools.count(1)
-
-
-def _draw_goal(key: int, row: int, px: float, py: float) -> tuple[float, float, float]:
-    return _PLANTS[key].draw_goal(row, px, py)
-
 
 @njit(cache=True, inline="always")
 def _clip(v, lo, hi):  # pragma: no cover - jit
@@ -54,12 +45,13 @@ def _make_row_loop():
     deps = _DEPS  # in the closure: a change of a dependency's source is a new cache key
 
     @njit(cache=True)
-    def nav_row(b, key, T, S, continuing, explore, pp, obstacles, half, obs_r, sectors, rays,
-                max_range, rkind, rparams, tiles, w, th_mu, th_sig, rbar, z_w, z_mu, z_sig,
+    def nav_row(b, rng, goal_grid, goal_clear, goal_min_d, T, S, continuing, explore, pp,
+                obstacles, half, obs_r, sectors, rays, max_range, rkind, rparams, tiles, w, th_mu, th_sig, rbar, z_w, z_mu, z_sig,
                 a_s, mu_s, sig_s, tanh_s, sgm_s, center, halfw, lp, low, high, noise, x0,
                 states, actions, rewards, events, diag, diverged):  # pragma: no cover - jit
         """Row b through all trials (module docstring). ``tiles``: ``TileCoder.kernel_args``;
-        w … sgm_s: the learner's arrays of row b; ``lp``: its parameter vector."""
+        w … sgm_s: the learner's arrays of row b; ``lp``: its parameter vector; ``rng``: the
+        row's goal generator. Returns the number of normals used, −1 if no goal was found."""
         if deps == 0:
             return 0
         (dims, tlow, tscale, twrap, ttiles, tbins, tstrides, toffsets, tper, tbias,
@@ -115,10 +107,10 @@ def _make_row_loop():
                 # ---- plant: step, events, a reached goal respawned ----
                 goal, coll = _step_row(x, u, xn, pp, obstacles)
                 if goal != 0.0:
-                    px = xn[0]
-                    py = xn[1]
-                    with objmode(gx="float64", gy="float64", gd="float64"):
-                        gx, gy, gd = _draw_goal(key, b, px, py)
+                    gx, gy, gd = _draw_goal_row(rng, goal_grid, goal_clear, xn[0], xn[1],
+                                                goal_min_d)
+                    if math.isnan(gx):
+                        return -1
                     xn[3] = gx
                     xn[4] = gy
                     xn[5] = gd
@@ -195,20 +187,20 @@ class NavigationTrials:
         noise = lr.take_noise(int(out.explore.sum()) * S)      # (B, draws, m)
         params = np.concatenate((lr._params, [1.0 if lr.config.reset_traces else 0.0]))
         tiles = lr.coder.kernel_args()
-        key = next(_KEYS)
-        _PLANTS[key] = ex["plant"]
-        try:
-            for b in range(out.rewards.shape[0]):
-                nav_row(b, key, T, S, bool(out.continuing), out.explore, pk.params,
-                        ex["obstacles"], float(ex["half"]), ex["obstacle_radius"],
-                        int(pk.flags[0]), int(pk.flags[1]), ex["laser_max_range"],
-                        int(rk.flags[0]), rk.params, tiles, lr.w[b], lr.theta_mu[b],
-                        lr.theta_sigma[b], lr.rbar[b:b + 1], lr.z_w[b], lr.z_mu[b],
-                        lr.z_sigma[b], lr._a[b], lr._mu[b], lr._sig[b], lr._tanh[b],
-                        lr._sgm[b], lr._center, lr._half, params, lr._low, lr._high,
-                        noise[b], out.x0[b], out.states[b], out.actions[b], out.rewards[b],
-                        out.events[:, b], out.diagnostics[:, b], out.diverged_trial)
-                if progress is not None:
-                    progress(T * S)
-        finally:
-            del _PLANTS[key]
+        plant = ex["plant"]
+        for b in range(out.rewards.shape[0]):
+            used = nav_row(b, plant.goal_generator(b), ex["goal_grid"], ex["goal_clear"],
+                           ex["goal_min_distance"], T, S, bool(out.continuing), out.explore,
+                           pk.params, ex["obstacles"], float(ex["half"]),
+                           ex["obstacle_radius"], int(pk.flags[0]), int(pk.flags[1]),
+                           ex["laser_max_range"], int(rk.flags[0]), rk.params, tiles, lr.w[b],
+                           lr.theta_mu[b], lr.theta_sigma[b], lr.rbar[b:b + 1], lr.z_w[b],
+                           lr.z_mu[b], lr.z_sigma[b], lr._a[b], lr._mu[b], lr._sig[b],
+                           lr._tanh[b], lr._sgm[b], lr._center, lr._half, params, lr._low,
+                           lr._high, noise[b], out.x0[b], out.states[b], out.actions[b],
+                           out.rewards[b], out.events[:, b], out.diagnostics[:, b],
+                           out.diverged_trial)
+            if used < 0:
+                raise no_goal_error()  # pragma: no cover - see Unicycle._draw_goal
+            if progress is not None:
+                progress(T * S)

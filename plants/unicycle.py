@@ -127,7 +127,7 @@ class Unicycle:
     """Batched TurtleBot3-like navigation plant (see the module docstring)."""
 
     Config = UnicycleConfig
-    VERSION = "1"
+    VERSION = "2"
     event_names = ("goal", "collision")
 
     def __init__(self, config: UnicycleConfig) -> None:
@@ -185,24 +185,22 @@ class Unicycle:
         """Per-experiment generators for the goals drawn during a run; row i uses rngs[i]."""
         self._rngs = list(rngs)
 
-    def _draw_goal(self, rng: np.random.Generator, px: float, py: float) -> tuple[float, float]:
-        """A goal-grid point clear of the obstacles, the start pose and the robot at (px, py)."""
-        n = self._grid.size
-        for _ in range(100000):
-            i, j = rng.integers(0, n, size=2)
-            gx, gy = self._grid[i], self._grid[j]
-            if self._clear[i, j] and math.hypot(gx - px, gy - py) >= self.config.goal_min_distance:
-                return float(gx), float(gy)
-        raise ContractError("plant unicycle: no free goal position found",
-                            "check goal_range and goal_min_distance")  # pragma: no cover
+    def _draw_goal(self, rng: np.random.Generator, px: float, py: float) -> tuple[float, float, float]:
+        """A goal-grid point clear of the obstacles, the start pose and the robot at (px, py),
+        and its distance from (px, py) (``_draw_goal_row``, which the compiled loop calls)."""
+        gx, gy, d = _draw_goal_row(rng, self._grid, self._clear, px, py,
+                                   float(self.config.goal_min_distance))
+        if math.isnan(gx):
+            raise no_goal_error()  # pragma: no cover - _clear has >= 2 points, each drawn w.p. 1/n^2
+        return gx, gy, d
 
     def initial_state(self, rngs: Sequence[np.random.Generator]) -> np.ndarray:
         """The start pose and a first goal drawn from ``rngs[i]`` (role PLANT_INIT)."""
         x0 = np.empty((len(rngs), 6))
         sx, sy, st = self._start
         for i, rng in enumerate(rngs):
-            gx, gy = self._draw_goal(rng, sx, sy)
-            x0[i] = (sx, sy, st, gx, gy, math.hypot(gx - sx, gy - sy))
+            gx, gy, d = self._draw_goal(rng, sx, sy)
+            x0[i] = (sx, sy, st, gx, gy, d)
         return x0
 
     # ------------------------------------------------------------------ dynamics
@@ -234,9 +232,8 @@ class Unicycle:
                 raise ContractError("plant unicycle: step_events needs one generator per row",
                                     "call bind_rngs(rngs) with len(rngs) == B first")
             for i in hits:
-                px, py = out[i, 0], out[i, 1]
-                gx, gy = self._draw_goal(self._rngs[i], px, py)
-                out[i, 3], out[i, 4], out[i, 5] = gx, gy, math.hypot(gx - px, gy - py)
+                out[i, 3], out[i, 4], out[i, 5] = self._draw_goal(self._rngs[i], out[i, 0],
+                                                                  out[i, 1])
         return out, {"goal": goal, "collision": collision}
 
     # ------------------------------------------------------------------ observations
@@ -254,8 +251,8 @@ class Unicycle:
         (``bench.kernels``), or None if a subclass changes one of them.
 
         The loop calls ``_step_row`` and ``_observe_row`` (as ``step_events`` and ``observe``
-        do) and, on a goal event, :meth:`draw_goal` (Python: the goal comes from the row's own
-        generator exactly as here, and ``math.hypot`` is Python's, not libm's)."""
+        do) and, on a goal event, ``_draw_goal_row`` with the row's generator
+        (:meth:`goal_generator`), as ``step_events`` does."""
         if not kernels.unchanged(self, Unicycle, "step", "step_events", "observe", "_move",
                                  "_draw_goal", "draw_goal", "initial_state"):
             return None
@@ -266,16 +263,21 @@ class Unicycle:
             extra={"obstacles": np.ascontiguousarray(self._obstacles), "half": self._half,
                    "obstacle_radius": float(c.obstacle_radius),
                    "laser_max_range": float(c.laser_max_range),
-                   "observation_size": self.observation_spec.size, "plant": self})
+                   "observation_size": self.observation_spec.size, "plant": self,
+                   "goal_grid": self._grid, "goal_clear": self._clear,
+                   "goal_min_distance": float(c.goal_min_distance)})
+
+    def goal_generator(self, row: int) -> np.random.Generator:
+        """Row ``row``'s generator of :meth:`bind_rngs` (the goals it draws)."""
+        if self._rngs is None or not 0 <= row < len(self._rngs):
+            raise ContractError("plant unicycle: step_events needs one generator per row",
+                                "call bind_rngs(rngs) with len(rngs) == B first")
+        return self._rngs[row]
 
     def draw_goal(self, row: int, px: float, py: float) -> tuple[float, float, float]:
         """Row ``row``'s next goal for a robot at (px, py) and its distance, as
         ``step_events`` sets them (from ``rngs[row]`` of :meth:`bind_rngs`)."""
-        if self._rngs is None or not 0 <= row < len(self._rngs):
-            raise ContractError("plant unicycle: step_events needs one generator per row",
-                                "call bind_rngs(rngs) with len(rngs) == B first")
-        gx, gy = self._draw_goal(self._rngs[row], px, py)
-        return gx, gy, math.hypot(gx - px, gy - py)
+        return self._draw_goal(self.goal_generator(row), px, py)
 
     def distance_bearing(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Distance and bearing (robot frame, (−π, π]) to the goal, each (B,)."""
@@ -288,6 +290,31 @@ def distance_bearing(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     dy = x[:, 4] - x[:, 1]
     bearing = np.arctan2(dy, dx) - x[:, 2]
     return np.hypot(dx, dy), np.pi - np.mod(np.pi - bearing, 2.0 * np.pi)
+
+
+def no_goal_error() -> ContractError:
+    return ContractError("plant unicycle: no free goal position found",
+                         "check goal_range and goal_min_distance")
+
+
+@numba.njit(cache=True)
+def _draw_goal_row(rng, grid, clear, px, py, min_d):  # pragma: no cover - jit
+    """A goal for a robot at (px, py) from generator ``rng``: grid points (grid[i], grid[j])
+    with i, j uniform (``rng.integers``, numba's is numpy's draw for draw), until one is
+    ``clear`` and at least ``min_d`` from (px, py); returns (gx, gy, distance), NaNs after
+    100000 draws. The distance is libm's hypot (numba's ``math.hypot`` and numpy's
+    ``np.hypot``; Python's ``math.hypot`` rounds differently in some cases)."""
+    n = grid.shape[0]
+    for _ in range(100000):
+        i = rng.integers(0, n)
+        j = rng.integers(0, n)
+        if clear[i, j]:
+            gx = grid[i]
+            gy = grid[j]
+            d = math.hypot(gx - px, gy - py)
+            if d >= min_d:
+                return gx, gy, d
+    return np.nan, np.nan, np.nan
 
 
 @numba.njit(cache=True)

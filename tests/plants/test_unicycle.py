@@ -118,8 +118,8 @@ def test_goals_never_spawn_inside_obstacles_or_within_reach_of_the_robot(obstacl
     grid = np.round(np.arange(-1.2, 1.2001, 0.1), 10)
     for _ in range(3000):
         px, py = rng.uniform(-1.8, 1.8, size=2)
-        gx, gy = p._draw_goal(draw, px, py)
-        assert math.hypot(gx - px, gy - py) >= c.goal_min_distance > c.goal_radius
+        gx, gy, d = p._draw_goal(draw, px, py)
+        assert d == np.hypot(gx - px, gy - py) >= c.goal_min_distance > c.goal_radius
         assert math.hypot(gx - c.start[0], gy - c.start[1]) >= c.goal_min_distance
         assert np.isclose(grid, gx).any() and np.isclose(grid, gy).any()
         for ox, oy in (STAGE2_OBSTACLES if obstacles else ()):
@@ -129,6 +129,26 @@ def test_goals_never_spawn_inside_obstacles_or_within_reach_of_the_robot(obstacl
     x0 = p.initial_state(generators(4, range(200), Role.PLANT_INIT))
     assert (np.hypot(x0[:, 3] - x0[:, 0], x0[:, 4] - x0[:, 1]) >= c.goal_min_distance).all()
     assert np.allclose(x0[:, 5], np.hypot(x0[:, 3] - x0[:, 0], x0[:, 4] - x0[:, 1]))
+
+
+@pytest.mark.parametrize("obstacles", [False, True])
+def test_the_compiled_goal_draw_is_numpys_rejection_sampling_draw_for_draw(obstacles):
+    """``_draw_goal_row`` (numba's Generator.integers) against the rejection sampler written
+    with numpy's generator: the same goals and distances, and the generators end in the same
+    state (every draw consumed as numpy would)."""
+    c = UnicycleConfig(obstacles=obstacles)
+    p = Unicycle(c)
+    grid, clear = p._grid, p._clear
+    ours, ref = np.random.default_rng(11), np.random.default_rng(11)
+    where = np.random.default_rng(3).uniform(-1.8, 1.8, size=(2000, 2))
+    for px, py in where:
+        while True:
+            i, j = ref.integers(0, grid.size, size=2)
+            if clear[i, j] and np.hypot(grid[i] - px, grid[j] - py) >= c.goal_min_distance:
+                break
+        assert p._draw_goal(ours, px, py) == (grid[i], grid[j], np.hypot(grid[i] - px,
+                                                                          grid[j] - py))
+    assert ours.bit_generator.state == ref.bit_generator.state
 
 
 def test_a_long_run_of_batched_rows_equals_single_rows_bit_for_bit():
