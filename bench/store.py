@@ -45,10 +45,14 @@ from bench.runner import Trajectories
 
 SEED_RE = re.compile(r"^seed-(\d{6})\.trials\.parquet$")
 MANIFEST = "manifest.json"
-WRITE_OPTIONS = dict(compression="zstd", use_dictionary=False, write_statistics=True,
+WRITE_OPTIONS = dict(compression="lz4", use_dictionary=False, write_statistics=True,
                      store_schema=False, write_page_checksum=True)
 """Fixed writer options and no pandas metadata: same arrays -> same bytes; page checksums so
-that a flipped byte inside a data page is caught by the reader even without the manifest."""
+that a flipped byte inside a data page is caught by the reader even without the manifest.
+LZ4 rather than zstd: the step records are mostly float64 noise that neither compresses much,
+and LZ4 encodes them in markedly less CPU time (a shaping seed's steps: a few per cent larger
+files); the encoding runs beside the compute on the same cores. Files written with another
+codec stay readable (the codec is in each file)."""
 
 
 def grid_dir(out: Path, grid: str) -> Path:
