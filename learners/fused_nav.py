@@ -26,7 +26,7 @@ from bench import kernels
 from learners.differential_ac import _act_row, _update_row
 from learners.tiles import _tile_row
 from plants.unicycle import _draw_goal_row, _observe_row, _step_row, no_goal_error
-from rewards.navigation import _nav_row
+from rewards.navigation import _nav_parts
 
 _DEPS = kernels.source_digest("learners.differential_ac", "learners.tiles", "plants.unicycle",
                               "rewards.navigation")
@@ -82,6 +82,8 @@ def _make_row_loop():
             for i in range(n):
                 states[t, 0, i] = x[i]
             _observe_row(x, obs, half, obstacles, obs_r, sectors, rays, max_range)
+            _tile_row(obs, dims, tlow, tscale, twrap, ttiles, tbins, tstrides, toffsets, tper,
+                      tbias, tnf, idx)
             # reset_trial: traces cleared if configured (lp[12]).
             if lp[12] > 0.5:
                 z_w[:] = 0.0
@@ -90,9 +92,8 @@ def _make_row_loop():
             for i in range(D):
                 acc[i] = 0.0
             for k in range(S):
-                # ---- act ----
-                _tile_row(obs, dims, tlow, tscale, twrap, ttiles, tbins, tstrides, toffsets,
-                          tper, tbias, tnf, idx)
+                # ---- act (idx: the features of obs, from the trial's start or the step
+                # before, where obs was that step's obsn) ----
                 if expl:
                     for j in range(m):
                         eps[j] = noise[e, j]
@@ -114,8 +115,11 @@ def _make_row_loop():
                     xn[3] = gx
                     xn[4] = gy
                     xn[5] = gd
-                r = _nav_row(rkind, rparams, x, u, xn, goal, coll, parts)
+                # The reward's distances and bearings to the goal are the observations'
+                # first two entries (the same formulas of x and xn; test_fused checks it).
                 _observe_row(xn, obsn, half, obstacles, obs_r, sectors, rays, max_range)
+                r = _nav_parts(rkind, rparams, xn, u, goal, coll, parts, obs[0], obs[1],
+                               obsn[0], obsn[1])
                 # ---- learner update ----
                 _tile_row(obsn, dims, tlow, tscale, twrap, ttiles, tbins, tstrides, toffsets,
                           tper, tbias, tnf, idx1)
@@ -156,6 +160,8 @@ def _make_row_loop():
                     x[i] = xn[i]
                 for i in range(o):
                     obs[i] = obsn[i]
+                for i in range(na):
+                    idx[i] = idx1[i]
             for i in range(D):
                 diag[i, t] = acc[i] / S
         return e

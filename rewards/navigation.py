@@ -92,9 +92,15 @@ def _robotis_row(p, x_next, omega, goal, collision, out):  # pragma: no cover - 
     collision); p = (scale, goal_reward, collision_reward, yaw_gain, round_yaw,
     min_goal_distance, omega_max). The numpy formulas' operations in their order; 2^x is
     libm's exp2 (numpy's SIMD exp2 is another function, see ``Robotis.VERSION``)."""
+    d, heading = _distance_bearing_row(x_next)
+    _robotis_parts(p, x_next, omega, goal, collision, out, d, heading)
+
+
+@kernels.row_kernel
+def _robotis_parts(p, x_next, omega, goal, collision, out, d, heading):  # pragma: no cover
+    """``_robotis_row`` given (d, heading) = ``_distance_bearing_row(x_next)``."""
     scale, goal_reward, collision_reward, yaw_gain = p[0], p[1], p[2], p[3]
     round_yaw, min_d, om = p[4] != 0.0, p[5], p[6]
-    d, heading = _distance_bearing_row(x_next)
     a = 2.0 - 2.0 * _clip(omega, -om, om) / om
     angle = -np.pi / 4 + heading + (np.pi / 8) * a + np.pi / 2
     f = 0.25 + np.mod(0.5 * angle, 2 * np.pi) / np.pi
@@ -120,16 +126,29 @@ def _robotis_rows(p, x_next, omega, goal, collision, out):  # pragma: no cover -
 def _nav_row(kind, p, x, u, x_next, goal, collision, parts):  # pragma: no cover - jit
     """One row of the reward ``kind`` (SPARSE, SHAPED, ROBOTIS): its parts into ``parts``
     in ``terms``' order, returns their sum from 0 in that order (``__call__``)."""
+    d0 = b0 = d1 = b1 = 0.0
+    if kind == SHAPED:
+        d1, b1 = _distance_bearing_row(x_next)
+        d0, b0 = _distance_bearing_row(x)
+    elif kind == ROBOTIS:
+        d1, b1 = _distance_bearing_row(x_next)
+    return _nav_parts(kind, p, x_next, u, goal, collision, parts, d0, b0, d1, b1)
+
+
+@kernels.row_kernel
+def _nav_parts(kind, p, x_next, u, goal, collision, parts, d0, b0, d1,
+               b1):  # pragma: no cover - jit
+    """``_nav_row`` given the distance and bearing to the goal of x (d0, b0; SHAPED) and of
+    x_next (d1, b1; SHAPED, ROBOTIS), as ``_distance_bearing_row`` gives them: the compiled
+    trial loop passes the plant's observations, the same formulas of the same states."""
     if kind == ROBOTIS:
-        _robotis_row(p, x_next, u[0], goal, collision, parts)
+        _robotis_parts(p, x_next, u[0], goal, collision, parts, d1, b1)
         n = 3
     else:
         parts[0] = p[0] * goal
         parts[1] = p[1] * collision
         n = 2
         if kind == SHAPED:
-            d1, b1 = _distance_bearing_row(x_next)
-            d0, b0 = _distance_bearing_row(x)
             phi1 = -p[2] * d1 - p[3] * np.abs(b1) / np.pi
             phi0 = -p[2] * d0 - p[3] * np.abs(b0) / np.pi
             parts[2] = p[4] * phi1 - phi0
