@@ -307,6 +307,38 @@ def _argmin(s, n):
     to the smallest value by ``<`` from s[0] (−0.0 and +0.0 tie; NaN never wins; a NaN in
     s[0] gives 0, what a plain ``<`` scan from slot 0 gives).
 
+    Scores are distances or squared errors, so s[:n] has no sign bit set (no negative value,
+    no −0.0, no negative NaN) in practice; then the IEEE bit patterns as int64 are in the
+    floats' order with positive NaNs above +inf, and a vectorised integer minimum and search
+    give the same slot (s[0] not NaN: the smallest pattern is a number, and only its own
+    pattern equals it). Otherwise, ``_argmin_scan``."""
+    bits = s.view(np.int64)
+    low = bits[0]
+    for i in range(n):
+        v = bits[i]
+        low = v if v < low else low
+    if low < 0 or s[0] != s[0]:
+        return _argmin_scan(s, n)
+    full = n // 16
+    for blk in range(full):
+        i = blk * 16
+        hit = False
+        for j in range(i, i + 16):
+            hit |= bits[j] == low
+        if hit:
+            for j in range(i, i + 16):
+                if bits[j] == low:
+                    return j
+    for i in range(full * 16, n):
+        if bits[i] == low:
+            return i
+    return 0    # not reached: bits[:n] holds low
+
+
+@kernels.row_kernel
+def _argmin_scan(s, n):
+    """``_argmin`` by float comparisons, for any s.
+
     Two passes with four lanes in scalar variables (lanes in an array would be reloaded every
     step, as the array may alias s): the lanes' minima, then the first block holding one."""
     full = n // 4

@@ -372,9 +372,14 @@ def _first_lowest(s):
     return next((i for i in range(len(s)) if s[i] == lowest), slot)
 
 
+_ANY_SIGN = [0.0, -0.0, 1.0, -1.0, 2.5, np.nan, -np.nan, np.inf, -np.inf, 1e-300]
+_NO_SIGN_BIT = [0.0, 1.0, 2.5, 1.0 + 2**-52, np.nan, np.inf, 1e-300, 5e-324]
+"""Values like the scores' (no sign bit: ``_argmin``'s integer path; ``-np.nan`` has it)."""
+
+
 @settings(max_examples=400, deadline=None)
-@given(st.lists(st.sampled_from([0.0, -0.0, 1.0, -1.0, 2.5, np.nan, np.inf, -np.inf, 1e-300]),
-                min_size=1, max_size=40),
+@given(st.sampled_from([_ANY_SIGN, _NO_SIGN_BIT]).flatmap(
+           lambda pool: st.lists(st.sampled_from(pool), min_size=1, max_size=40)),
        st.integers(0, 2100), st.integers(0, 2**32 - 1))
 def test_lowest_score_slot_is_the_first_smallest(values, n, seed):
     rng = np.random.default_rng(seed)
@@ -382,6 +387,7 @@ def test_lowest_score_slot_is_the_first_smallest(values, n, seed):
         [rng.choice(values, n - len(values)), values])
     rng.shuffle(s)
     assert L._argmin(s, len(s)) == _first_lowest(s)
+    assert L._argmin_scan(s, len(s)) == _first_lowest(s)
 
 
 # --------------------------------------------------------------------------------------------
