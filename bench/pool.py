@@ -214,22 +214,17 @@ class Pool:
         ok = False
         try:
             while pending or any(w.index is not None for w in self.workers):
-                # hand out work: idle workers first, then fresh ones up to the pool size
-                for w in [w for w in self.workers if w.index is None]:
-                    if not pending:
-                        break
-                    self._assign(w, pending.popleft(), jobs)
-                while pending and len(self.workers) < self.size:
-                    self._assign(self._start(), pending.popleft(), jobs)
+                self._hand_out(pending, jobs)
                 busy = {w.conn: w for w in self.workers if w.index is not None}
                 sentinels = {w.process.sentinel: w for w in busy.values()}
                 ready = connection.wait([*busy, *sentinels], timeout=POLL_S)
                 dead: list[_Worker] = []
+                finished: list[tuple[str, int, Any]] = []
                 for obj in ready:
                     w = busy.get(obj) or sentinels[obj]
                     if w in dead:
                         continue
-                    if not self._drain(w, on_done, on_error, on_progress):
+                    if not self._drain(w, finished, on_progress):
                         dead.append(w)
                 for w in dead:
                     index, rolled = w.index, w.progress
@@ -249,12 +244,29 @@ class Pool:
                             on_retry(index, reason, len(deaths[index]) + 1)
                         pending.appendleft(index)  # again at once, on a fresh worker
                     else:
-                        on_error(index, f"its worker process {reason}, "
-                                        f"{len(deaths[index])} times (every attempt)")
+                        finished.append(("error", index,
+                                         f"its worker process {reason}, "
+                                         f"{len(deaths[index])} times (every attempt)"))
+                # The workers whose jobs finished start their next ones before the parent
+                # stores the results (on_done writes files and logs): a worker does not sit
+                # idle while the parent writes.
+                self._hand_out(pending, jobs)
+                for kind, index, value in finished:
+                    (on_done if kind == "done" else on_error)(index, value)
             ok = True
         finally:
             self.close(graceful=ok)
         return report
+
+    def _hand_out(self, pending: deque[int], jobs: Sequence[tuple[Callable[..., Any], tuple]]
+                  ) -> None:
+        """Pending jobs to idle workers first, then to fresh ones up to the pool size."""
+        for w in [w for w in self.workers if w.index is None]:
+            if not pending:
+                break
+            self._assign(w, pending.popleft(), jobs)
+        while pending and len(self.workers) < self.size:
+            self._assign(self._start(), pending.popleft(), jobs)
 
     def _assign(self, w: _Worker, index: int, jobs: Sequence[tuple[Callable[..., Any], tuple]]
                 ) -> None:
@@ -268,10 +280,10 @@ class Pool:
         except (BrokenPipeError, EOFError, OSError):
             pass  # the worker died already: its sentinel is ready, the job is retried
 
-    def _drain(self, w: _Worker, on_done: Callable[[int, Any], None],
-               on_error: Callable[[int, str], None], on_progress: Callable[[int], None]
-               ) -> bool:
-        """Read every message the worker has sent; False if it is dead."""
+    def _drain(self, w: _Worker, finished: list[tuple[str, int, Any]],
+               on_progress: Callable[[int], None]) -> bool:
+        """Read every message the worker has sent (its finished job into ``finished`` as
+        ("done" or "error", index, value)); False if it is dead."""
         while True:
             try:
                 if not w.conn.poll():
@@ -282,15 +294,13 @@ class Pool:
             except Exception as err:  # noqa: BLE001 - e.g. a result that cannot be unpickled
                 index, w.index, w.progress = w.index, None, 0
                 if index is not None:
-                    on_error(index, f"its result could not be read: {type(err).__name__}: {err}")
+                    finished.append(("error", index, f"its result could not be read: "
+                                                     f"{type(err).__name__}: {err}"))
                 return False  # the stream may be out of step: replace the worker
             if kind == "progress":
                 w.progress += value
                 on_progress(value)
                 continue
             w.index, w.progress = None, 0
-            if kind == "done":
-                on_done(index, value)
-            else:
-                on_error(index, value)
+            finished.append((kind, index, value))
         return w.process.is_alive()
