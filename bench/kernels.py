@@ -46,9 +46,9 @@ def row_kernel(fn: Callable) -> Callable:
     holds them for the call, so it is compiled without NRT reference counting (numba's
     ``_nrt=False``). A compiled trial loop calls such kernels many times per step, and numba
     increments and decrements (atomically) the count of every array argument at every call it
-    cannot prove redundant: on the LLR learners that was about an eighth of a step, on the
-    navigation loop about a third (``perf``; docs/performance.md). Same operations otherwise,
-    so the same bits."""
+    cannot prove redundant, a large share of a step of the LLR learners and of the navigation
+    loop (``perf``; docs/performance.md; the shares are in the speed issue's notes). Same
+    operations otherwise, so the same bits."""
     return numba.njit(cache=True, _nrt=False)(fn)
 
 

@@ -50,8 +50,9 @@ WRITE_OPTIONS = dict(compression="lz4", use_dictionary=False, write_statistics=T
 """Fixed writer options and no pandas metadata: same arrays -> same bytes; page checksums so
 that a flipped byte inside a data page is caught by the reader even without the manifest.
 LZ4 rather than zstd: the step records are mostly float64 noise that neither compresses much,
-and LZ4 encodes them in markedly less CPU time (a shaping seed's steps: a few per cent larger
-files); the encoding runs beside the compute on the same cores. Files written with another
+and LZ4 encodes them in markedly less CPU time for slightly larger files (measured on a
+shaping seed's steps; the figures are in the speed issue's notes); the encoding runs beside
+the compute on the same cores. Files written with another
 codec stay readable (the codec is in each file)."""
 
 
