@@ -245,8 +245,8 @@ class Pool:
                         pending.appendleft(index)  # again at once, on a fresh worker
                     else:
                         finished.append(("error", index,
-                                         f"its worker process {reason}, "
-                                         f"{len(deaths[index])} times (every attempt)"))
+                                         (f"its worker process {reason}, "
+                                          f"{len(deaths[index])} times (every attempt)")))
                 # The workers whose jobs finished start their next ones before the parent
                 # stores the results (on_done writes files and logs): a worker does not sit
                 # idle while the parent writes.
@@ -294,8 +294,8 @@ class Pool:
             except Exception as err:  # noqa: BLE001 - e.g. a result that cannot be unpickled
                 index, w.index, w.progress = w.index, None, 0
                 if index is not None:
-                    finished.append(("error", index, f"its result could not be read: "
-                                                     f"{type(err).__name__}: {err}"))
+                    finished.append(("error", index, (f"its result could not be read: "
+                                                      f"{type(err).__name__}: {err}")))
                 return False  # the stream may be out of step: replace the worker
             if kind == "progress":
                 w.progress += value

@@ -46,7 +46,8 @@ def _make_row_loop():
 
     @njit(cache=True)
     def nav_row(b, rng, goal_grid, goal_clear, goal_min_d, T, S, continuing, explore, pp,
-                obstacles, half, obs_r, sectors, rays, max_range, rkind, rparams, tiles, w, th_mu, th_sig, rbar, z_w, z_mu, z_sig,
+                obstacles, half, obs_r, sectors, rays, max_range, rkind, rparams, tiles, w,
+                th_mu, th_sig, rbar, z_w, z_mu, z_sig,
                 a_s, mu_s, sig_s, tanh_s, sgm_s, center, halfw, lp, low, high, noise, x0,
                 states, actions, rewards, events, diag, diverged):  # pragma: no cover - jit
         """Row b through all trials (module docstring). ``tiles``: ``TileCoder.kernel_args``;

@@ -185,13 +185,14 @@ class Unicycle:
         """Per-experiment generators for the goals drawn during a run; row i uses rngs[i]."""
         self._rngs = list(rngs)
 
-    def _draw_goal(self, rng: np.random.Generator, px: float, py: float) -> tuple[float, float, float]:
+    def _draw_goal(self, rng: np.random.Generator, px: float,
+                   py: float) -> tuple[float, float, float]:
         """A goal-grid point clear of the obstacles, the start pose and the robot at (px, py),
         and its distance from (px, py) (``_draw_goal_row``, which the compiled loop calls)."""
         gx, gy, d = _draw_goal_row(rng, self._grid, self._clear, px, py,
                                    float(self.config.goal_min_distance))
-        if math.isnan(gx):
-            raise no_goal_error()  # pragma: no cover - _clear has >= 2 points, each drawn w.p. 1/n^2
+        if math.isnan(gx):  # pragma: no cover - _clear has >= 2 points, each drawn w.p. 1/n^2
+            raise no_goal_error()
         return gx, gy, d
 
     def initial_state(self, rngs: Sequence[np.random.Generator]) -> np.ndarray:
