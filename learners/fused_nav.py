@@ -3,7 +3,7 @@
 ``nav_row`` runs one experiment (row b) through all its trials: per step the learner's act
 (``_act_row`` on the tile features of the observation), the plant's exact unicycle step
 (``_step_row``) with the goal and collision events, the observation (``_observe_row``), the
-navigation reward (``_nav_row``) and the learner's update (``_update_row``), with the
+navigation reward (``_nav_parts``) and the learner's update (``_update_row``), with the
 runner's storage, divergence check and diagnostic means. It calls the row kernels the Python
 path's batched calls loop over, so both give the same arrays bit for bit
 (``tests/harness/test_fused.py``).

@@ -74,7 +74,7 @@ def _distance_bearing_rows(x, d, b):  # pragma: no cover - jit
 
 
 SPARSE, SHAPED, ROBOTIS = 0, 1, 2
-"""Kernel codes of the rewards (``_nav_row``)."""
+"""Kernel codes of the rewards (``_nav_parts``)."""
 
 
 @numba.njit(cache=True, inline="always")
@@ -123,24 +123,13 @@ def _robotis_rows(p, x_next, omega, goal, collision, out):  # pragma: no cover -
 
 
 @kernels.row_kernel
-def _nav_row(kind, p, x, u, x_next, goal, collision, parts):  # pragma: no cover - jit
-    """One row of the reward ``kind`` (SPARSE, SHAPED, ROBOTIS): its parts into ``parts``
-    in ``terms``' order, returns their sum from 0 in that order (``__call__``)."""
-    d0 = b0 = d1 = b1 = 0.0
-    if kind == SHAPED:
-        d1, b1 = _distance_bearing_row(x_next)
-        d0, b0 = _distance_bearing_row(x)
-    elif kind == ROBOTIS:
-        d1, b1 = _distance_bearing_row(x_next)
-    return _nav_parts(kind, p, x_next, u, goal, collision, parts, d0, b0, d1, b1)
-
-
-@kernels.row_kernel
 def _nav_parts(kind, p, x_next, u, goal, collision, parts, d0, b0, d1,
                b1):  # pragma: no cover - jit
-    """``_nav_row`` given the distance and bearing to the goal of x (d0, b0; SHAPED) and of
-    x_next (d1, b1; SHAPED, ROBOTIS), as ``_distance_bearing_row`` gives them: the compiled
-    trial loop passes the plant's observations, the same formulas of the same states."""
+    """One row of the reward ``kind`` (SPARSE, SHAPED, ROBOTIS): its parts into ``parts``
+    in ``terms``' order, returns their sum from 0 in that order (``__call__``), given the
+    distance and bearing to the goal of x (d0, b0; SHAPED) and of x_next (d1, b1; SHAPED,
+    ROBOTIS) as ``_distance_bearing_row`` gives them: the compiled trial loop passes the
+    plant's observations, the same formulas of the same states."""
     if kind == ROBOTIS:
         _robotis_parts(p, x_next, u[0], goal, collision, parts, d1, b1)
         n = 3
@@ -223,13 +212,13 @@ class _NavReward:
         return np.zeros_like(u)
 
     KIND = -1
-    """``_nav_row``'s code of this reward."""
+    """``_nav_parts``'s code of this reward."""
 
     def kernel_params(self) -> np.ndarray:
         raise NotImplementedError
 
     def compiled_kernel(self) -> kernels.Kernel | None:
-        """``_nav_row``'s parameters (``bench.kernels``), or None for a subclass that changes
+        """``_nav_parts``'s parameters (``bench.kernels``), or None for a subclass that changes
         a formula. No components are stored (``components`` is empty)."""
         base = next((c for c in type(self).__mro__
                      if c.__module__ == __name__ and c.__qualname__ in _KERNEL_CLASSES), None)
@@ -335,7 +324,8 @@ class RobotisConfig:
 class Robotis(_NavReward):
     """The heading × distance reward of the ROBOTIS TurtleBot3 DQN example (module docstring).
 
-    The parts are computed by the compiled ``_robotis_row`` (also in the compiled trial loop):
+    The parts are computed by the compiled ``_robotis_row`` (its ``_robotis_parts`` also in the
+    compiled trial loop):
     numpy's ``exp2`` is a SIMD function of its own on AVX-512 machines (it differs from libm's
     in the last bit for about 6 % of arguments, and from one CPU to another), which compiled
     code cannot reproduce; version 2 uses libm's ``exp2`` everywhere (version 1 used numpy's).
@@ -369,5 +359,5 @@ class Robotis(_NavReward):
 
 
 _KERNEL_CLASSES = ("Sparse", "Shaped", "Robotis")
-"""The classes ``_nav_row`` computes, by name (not the class objects: each reward's code
+"""The classes ``_nav_parts`` computes, by name (not the class objects: each reward's code
 fingerprint, ``bench.fingerprint``, then covers its own class only)."""
