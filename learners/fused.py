@@ -27,7 +27,7 @@ import numpy as np
 from numba import njit
 
 from bench import kernels
-from learners.llr import _new_scratch, _query_row, _requery_row, _update_row
+from learners.llr import _new_scratch, _query_row, _query_row_spare, _requery_row, _update_row
 from plants.arm import _rk4_row
 from rewards.arm import _setpoint_action_gradient, _setpoint_row, _wrap
 
@@ -46,19 +46,19 @@ def _clip(v, lo, hi):  # pragma: no cover - jit
 
 @kernels.row_kernel
 def _critic_x(XT, ix, Y, fill, x, W, wrap, robust, misfit, K, y, g, nb, fit, meas, sc, reuse,
-              prev, prev_n, slot, prev_nb, prev_meas):  # pragma: no cover - jit
+              prev, prev_n, slot, prev_nb, prev_meas, prev_sel):  # pragma: no cover - jit
     """The critic's query at x_k: ``_requery_row`` from the previous query at x_{k+1} (its
-    neighbours in prev_nb/prev_meas, its distances in ``sc``) if x_k is that point and the
-    memory had a sample then, else ``_query_row``. The same results either way."""
+    ``prev_sel`` nearest in prev_nb/prev_meas, its distances in ``sc``) if x_k is that point
+    and the memory had a sample then, else ``_query_row``. The same results either way."""
     same = reuse and prev_n > 0
     for i in range(x.shape[0]):
         same &= x[i] == prev[i]
     if same:
-        for t in range(min(prev_n, K)):
+        for t in range(prev_sel):
             nb[t] = prev_nb[t]
             meas[t] = prev_meas[t]
         cnt, _st = _requery_row(XT, ix, Y, fill, x, W, wrap, robust, misfit, K, y, g, nb, fit,
-                                meas, sc, prev_n, slot)
+                                meas, sc, prev_n, slot, prev_sel)
     else:
         cnt, _st = _query_row(XT, ix, Y, fill, x, W, wrap, robust, misfit, K, y, g, nb, fit,
                               meas, sc)
@@ -100,10 +100,11 @@ def _make_row_loop():
         qa_fit, qa_meas = np.zeros((Ka, m)), np.zeros(Ka)
         qp_y, qp_g, qp_nb = np.zeros(1), np.zeros((n, 1)), np.zeros(Kc, dtype=np.int64)
         qp_fit, qp_meas = np.zeros((Kc, 1)), np.zeros(Kc)
-        qx_y, qx_g, qx_nb = np.zeros(1), np.zeros((n, 1)), np.zeros(Kc, dtype=np.int64)
-        qx_fit, qx_meas = np.zeros((Kc, 1)), np.zeros(Kc)
-        qn_y, qn_g, qn_nb = np.zeros(1), np.zeros((n, 1)), np.zeros(Kc, dtype=np.int64)
-        qn_fit, qn_meas = np.zeros((Kc, 1)), np.zeros(Kc)
+        # x_k and x_{k+1} with a spare neighbour: the requery at x_k takes the list at x_{k+1}.
+        qx_y, qx_g, qx_nb = np.zeros(1), np.zeros((n, 1)), np.zeros(Kc + 1, dtype=np.int64)
+        qx_fit, qx_meas = np.zeros((Kc, 1)), np.zeros(Kc + 1)
+        qn_y, qn_g, qn_nb = np.zeros(1), np.zeros((n, 1)), np.zeros(Kc + 1, dtype=np.int64)
+        qn_fit, qn_meas = np.zeros((Kc, 1)), np.zeros(Kc + 1)
         qo_y, qo_g, qo_nb = np.zeros(n), np.zeros((n + m, n)), np.zeros(Km, dtype=np.int64)
         qo_fit, qo_meas = np.zeros((Km, n)), np.zeros(Km)
         qk_y, qk_g, qk_nb = np.zeros(n), np.zeros((n + m, n)), np.zeros(Km, dtype=np.int64)
@@ -138,7 +139,9 @@ def _make_row_loop():
         # fill when it was queried; only for a distance-scored critic.
         c_prev = np.full(n, np.nan)
         c_prev_n = -1
+        c_prev_sel = 0
         c_reuse = not cspec[6]
+        c_spare = 1 if c_reuse else 0
         for t in range(T):
             expl = explore[t]
             if t == 0 or not continuing:
@@ -198,11 +201,12 @@ def _make_row_loop():
                     # x_k first: it may reuse the scratch's distances from x_{k+1} of step k).
                     cx = _critic_x(cXT, cIX, cY, cfill, x, cW, cwrap, cspec[5], cspec[6], cK, qx_y,
                                    qx_g, qx_nb, qx_fit, qx_meas, csc, c_reuse, c_prev,
-                                   c_prev_n, clast, qn_nb, qn_meas)
+                                   c_prev_n, clast, qn_nb, qn_meas, c_prev_sel)
                     _c, _st = _query_row(cXT, cIX, cY, cfill, qo_y, cW, cwrap, cspec[5], cspec[6],
                                          cK, qp_y, qp_g, qp_nb, qp_fit, qp_meas, csc)
-                    _c, _st = _query_row(cXT, cIX, cY, cfill, xn, cW, cwrap, cspec[5], cspec[6],
-                                         cK, qn_y, qn_g, qn_nb, qn_fit, qn_meas, csc)
+                    _c, _st, c_prev_sel = _query_row_spare(
+                        cXT, cIX, cY, cfill, xn, cW, cwrap, cspec[5], cspec[6], cK, c_spare,
+                        qn_y, qn_g, qn_nb, qn_fit, qn_meas, csc)
                     for i in range(n):
                         c_prev[i] = xn[i]
                     c_prev_n = cfill
@@ -234,9 +238,10 @@ def _make_row_loop():
                 else:
                     cx = _critic_x(cXT, cIX, cY, cfill, x, cW, cwrap, cspec[5], cspec[6], cK, qx_y,
                                    qx_g, qx_nb, qx_fit, qx_meas, csc, c_reuse, c_prev,
-                                   c_prev_n, clast, qn_nb, qn_meas)
-                    _c, _st = _query_row(cXT, cIX, cY, cfill, xn, cW, cwrap, cspec[5], cspec[6],
-                                         cK, qn_y, qn_g, qn_nb, qn_fit, qn_meas, csc)
+                                   c_prev_n, clast, qn_nb, qn_meas, c_prev_sel)
+                    _c, _st, c_prev_sel = _query_row_spare(
+                        cXT, cIX, cY, cfill, xn, cW, cwrap, cspec[5], cspec[6], cK, c_spare,
+                        qn_y, qn_g, qn_nb, qn_fit, qn_meas, csc)
                     for i in range(n):
                         c_prev[i] = xn[i]
                     c_prev_n = cfill

@@ -487,6 +487,73 @@ then below about d/_PIVOT, so β's rounding error stays far below 1e-9 of its si
 
 
 @kernels.row_kernel
+def _fit_beta_21(A, Yk, k, p, m, Aw, Rw, Vw, beta):
+    """``_fit_beta`` for two slope columns and one output (the actor and critic), its sums
+    in two passes over the rows instead of nine: each sum takes the same terms in the same
+    order, and the Cholesky steps are the general loops' written out, so β is the same bit
+    for bit (``tests/learners/test_llr.py``)."""
+    inv_k = 1.0 / k
+    s0 = 0.0
+    s1 = 0.0
+    sy = 0.0
+    for t in range(k):
+        s0 += A[t, 0]
+        s1 += A[t, 1]
+        sy += Yk[t, 0]
+    c0 = s0 * inv_k
+    c1 = s1 * inv_k
+    cy = sy * inv_k
+    g00 = 0.0
+    g10 = 0.0
+    g11 = 0.0
+    raw0 = 0.0
+    raw1 = 0.0
+    b0 = 0.0
+    b1 = 0.0
+    for t in range(k):
+        a0 = A[t, 0]
+        a1 = A[t, 1]
+        e0 = a0 - c0
+        e1 = a1 - c1
+        ey = Yk[t, 0] - cy
+        g00 += e0 * e0
+        g10 += e1 * e0
+        g11 += e1 * e1
+        raw0 += a0 * a0
+        raw1 += a1 * a1
+        b0 += e0 * ey
+        b1 += e1 * ey
+    ok = (g00 > _SPREAD * raw0 and raw0 < np.inf and g11 > _SPREAD * raw1 and raw1 < np.inf
+          and np.isfinite(b0) and np.isfinite(b1))
+    if ok:
+        ok = g00 > _PIVOT * g00
+    if ok:
+        l00 = np.sqrt(g00)
+        l10 = g10 / l00
+        v = g11
+        v -= l10 * l10
+        ok = v > _PIVOT * g11
+    if not ok:
+        _lstsq_rows(A, Yk, k, p, m, Aw, Rw, Vw, beta)
+        return
+    l11 = np.sqrt(v)
+    z0 = b0 / l00
+    w = b1
+    w -= l10 * z0
+    z1 = w / l11
+    beta1 = z1 / l11
+    w = z0
+    w -= l10 * beta1
+    beta0 = w / l00
+    beta[0, 0] = beta0
+    beta[1, 0] = beta1
+    w = cy
+    w -= c0 * beta0
+    w -= c1 * beta1
+    beta[2, 0] = w
+
+
+@kernels.row_kernel
 def _fit_beta(A, Yk, k, p, m, Aw, Rw, Vw, beta, cen):
     """β (p, m) of the least-squares fit A[:k, :p] β ≈ Yk[:k, :m], A's last column all ones.
 
@@ -497,6 +564,15 @@ def _fit_beta(A, Yk, k, p, m, Aw, Rw, Vw, beta, cen):
     takes ``_lstsq_rows`` (QR + SVD, the minimum-norm solution of ``np.linalg.lstsq``), so
     rank-deficient fits are those of numpy's rule exactly. ``cen`` (p − 1 + m,): the means.
     """
+    if p == 3 and m == 1:
+        _fit_beta_21(A, Yk, k, p, m, Aw, Rw, Vw, beta)
+    else:
+        _fit_beta_any(A, Yk, k, p, m, Aw, Rw, Vw, beta, cen)
+
+
+@kernels.row_kernel
+def _fit_beta_any(A, Yk, k, p, m, Aw, Rw, Vw, beta, cen):
+    """``_fit_beta`` for any shape: the sums column by column."""
     d = p - 1
     inv_k = 1.0 / k
     for j in range(d):
@@ -809,6 +885,10 @@ def _index_select(ix, XT, q, W, wrap, kk, meas, nb):
     pu, pv = _position(q[0], q[1], W, GU, GV)
     u0 = _clamp_cell(pu, GU)
     v0 = _clamp_cell(pv, GV)
+    q0 = q[0]
+    q1 = q[1]
+    w0 = W[0]
+    w1 = W[1]
     cnt = 0
     r = 0
     while True:
@@ -827,7 +907,8 @@ def _index_select(ix, XT, q, W, wrap, kk, meas, nb):
                     if cnt < kk or lb * _RING_MARGIN - _LB_SLACK <= meas[kk - 1]:
                         i = ix[H + u * GV + v]
                         while i >= 0:
-                            di = _distance_one(q, XT, i, W, wrap)
+                            # _distance_one for (φ wrapped, ω): 0 + a = a, so the same bits
+                            di = abs(w0 * _wrap(q0 - XT[0, i])) + abs(w1 * (q1 - XT[1, i]))
                             if cnt < kk:
                                 pos = cnt
                                 cnt += 1
@@ -861,6 +942,18 @@ def _query_row(XT, ix, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, nb,
     their slots ``nb``, local-fit values ``fit (K, m)`` and measures ``meas``; ``sc`` is the
     scratch tuple of ``_scratch`` (made once per batch or per row run, not per query).
     """
+    cnt, status, _sel = _query_row_spare(XT, ix, Y, n, q, W, wrap, robust, misfit, K, 0,
+                                         out_y, out_grad, nb, fit, meas, sc)
+    return cnt, status
+
+
+@kernels.row_kernel
+def _query_row_spare(XT, ix, Y, n, q, W, wrap, robust, misfit, K, spare, out_y, out_grad, nb,
+                     fit, meas, sc):
+    """``_query_row`` that also selects the ``spare`` next nearest: ``nb``/``meas`` (K + spare
+    long) hold the sel = min(n, K + spare) nearest by (distance, slot) on return (their
+    distances, beyond the first K if ``misfit``), and the fit is that of the first K, the K
+    nearest. Returns (count, status, sel); ``_requery_row`` takes the list."""
     d = XT.shape[0]
     m = Y.shape[1]
     dist, bmin, iwork = sc[0], sc[1], sc[9]
@@ -869,35 +962,42 @@ def _query_row(XT, ix, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, nb,
         for j in range(d):
             out_grad[j, o] = 0.0
     if n == 0:                                            # step 1
-        return 0, EMPTY
+        return 0, EMPTY, 0
     kk = min(n, K)
+    ks = min(n, K + spare)
     if _index_usable(ix, XT, n, K, q, W):                 # steps 2–3 through the index
-        c = _index_select(ix, XT, q, W, wrap, kk, meas, nb)
+        c = _index_select(ix, XT, q, W, wrap, ks, meas, nb)
         if c >= 0:
             iwork[iwork.shape[0] - _HAVE_DIST] = 0                 # ``dist`` is not this query's
-            return _fit_row(XT, Y, c, q, wrap, robust, misfit, out_y, out_grad, nb, fit, meas,
-                            sc)
+            cnt, status = _fit_row(XT, Y, kk, q, wrap, robust, misfit, out_y, out_grad, nb,
+                                   fit, meas, sc)
+            return cnt, status, c
     # Step 2: weighted L1 distances.
     _distances(q, XT, n, W, wrap, dist)
-    # Step 3: the K' nearest by (distance, slot).
-    kk = _select_into(dist, n, kk, meas, nb, bmin, iwork)
+    # Step 3: the K' nearest by (distance, slot) (fewer only for NaN distances).
+    ks = _select_into(dist, n, ks, meas, nb, bmin, iwork)
     iwork[iwork.shape[0] - _HAVE_DIST] = 1
-    return _fit_row(XT, Y, kk, q, wrap, robust, misfit, out_y, out_grad, nb, fit, meas, sc)
+    cnt, status = _fit_row(XT, Y, min(ks, kk), q, wrap, robust, misfit, out_y, out_grad, nb,
+                           fit, meas, sc)
+    return cnt, status, ks
 
 
 @kernels.row_kernel
 def _requery_row(XT, ix, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, nb, fit, meas,
-                 sc, prev_n, slot):
+                 sc, prev_n, slot, prev_sel):
     """``_query_row`` at the point of the previous query on this scratch, after one insertion
     (into ``slot``; the memory held ``prev_n`` samples then, n now): the same results, with
-    the previous distances (``sc``) and neighbour list (``nb``/``meas`` on entry, a distance-
-    scored memory) brought up to date instead of recomputed.
+    the previous neighbour list (``nb``/``meas`` on entry: that query's ``prev_sel`` nearest
+    and their distances, a distance-scored memory) and distances (``sc``) brought up to date
+    instead of recomputed.
 
-    Only sample ``slot`` moved, so its distance is recomputed; if it was not among the
-    K' = K nearest, the new nearest are the old ones with (d_slot, slot) merged in by
-    (distance, slot): every other sample still has K' samples before it. Otherwise (or while
-    K' grows, prev_n < K) the neighbours are selected afresh: from the distances, or by a
-    fresh ``_query_row`` if the query takes the index or the scratch holds no distances (the
+    Only sample ``slot`` moved, so its distance is recomputed. If the previous query kept a
+    spare (prev_sel = K + 1 ≤ prev_n, ``_query_row_spare``), the K nearest of the samples
+    that did not move are its list without ``slot`` (the spare fills the gap, or is dropped),
+    and (d_slot, slot) is merged in by (distance, slot). Without a spare: if ``slot`` was not
+    among the K' = K nearest, the same merge into the K nearest; otherwise (or while K'
+    grows, prev_n < K) the neighbours are selected afresh: from the distances, or by a fresh
+    ``_query_row`` if the query takes the index or the scratch holds no distances (the
     previous query took the index)."""
     d = XT.shape[0]
     m = Y.shape[1]
@@ -906,17 +1006,28 @@ def _requery_row(XT, ix, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, n
     have_dist = iwork[iwork.shape[0] - _HAVE_DIST] == 1
     ds = _distance_one(q, XT, slot, W, wrap)
     kk = min(n, K)
-    listed = False
-    if prev_n >= K:
-        for t in range(kk):
-            listed |= nb[t] == slot
-    if prev_n < K or listed:
-        if not have_dist or _index_usable(ix, XT, n, K, q, W):
-            return _query_row(XT, ix, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, nb,
-                              fit, meas, sc)
-        dist[slot] = ds
-        kk = _select_into(dist, n, kk, meas, nb, bmin, iwork)
+    if prev_sel > K and prev_n > K:
+        last = K
+        for t in range(K + 1):
+            if nb[t] == slot:
+                last = t
+        for t in range(last, K):
+            nb[t] = nb[t + 1]
+            meas[t] = meas[t + 1]
+        listed = False
     else:
+        listed = False
+        if prev_n >= K:
+            for t in range(kk):
+                listed |= nb[t] == slot
+        if prev_n < K or listed:
+            if not have_dist or _index_usable(ix, XT, n, K, q, W):
+                return _query_row(XT, ix, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad,
+                                  nb, fit, meas, sc)
+            dist[slot] = ds
+            kk = _select_into(dist, n, kk, meas, nb, bmin, iwork)
+            listed = True
+    if not listed:
         if have_dist:
             dist[slot] = ds
         if ds < meas[kk - 1] or (ds == meas[kk - 1] and slot < nb[kk - 1]):
@@ -949,6 +1060,102 @@ def _fit_row(XT, Y, kk, q, wrap, robust, misfit, out_y, out_grad, nb, fit, meas,
     the last fit on this scratch bit for bit (the process model's two queries at (x, u_pol)
     and (x, u) with the same neighbours: the centring moves the angle only), that fit's β is
     used as it is rather than computed again (the same inputs give the same bits)."""
+    if XT.shape[0] == 2 and Y.shape[1] == 1:
+        return _fit_row_21(XT, Y, kk, q, wrap, robust, misfit, out_y, out_grad, nb, fit,
+                           meas, sc)
+    return _fit_row_any(XT, Y, kk, q, wrap, robust, misfit, out_y, out_grad, nb, fit, meas,
+                        sc)
+
+
+@kernels.row_kernel
+def _fit_row_21(XT, Y, kk, q, wrap, robust, misfit, out_y, out_grad, nb, fit, meas, sc):
+    """``_fit_row`` for two inputs and one output (the actor and critic): the general loops
+    written out, the regressors and their bounding box in one pass; the same operations in
+    the same order, so the same bits (``tests/learners/test_llr.py``)."""
+    A, Yk, Aw, Rw, Vw, beta, qloc, iwork, Y0 = (sc[2], sc[3], sc[4], sc[5], sc[6], sc[7],
+                                                sc[8], sc[9], sc[10])
+    flag = iwork.shape[0] - _HAVE_FIT
+    same = iwork[flag] == kk + 1
+    iwork[flag] = 0
+    wrap0 = wrap[0]
+    wrap1 = wrap[1]
+    q0 = q[0]
+    q1 = q[1]
+    ql0 = 0.0 if wrap0 else q0
+    ql1 = 0.0 if wrap1 else q1
+    qloc[0] = ql0
+    qloc[1] = ql1
+    lo0 = 0.0
+    hi0 = 0.0
+    lo1 = 0.0
+    hi1 = 0.0
+    for t in range(kk):                                   # step 4
+        i = nb[t]
+        v0 = _wrap(XT[0, i] - q0) if wrap0 else XT[0, i]
+        v1 = _wrap(XT[1, i] - q1) if wrap1 else XT[1, i]
+        same = same and _same_bits(A[t, 0], v0) and _same_bits(A[t, 1], v1)
+        A[t, 0] = v0
+        A[t, 1] = v1
+        A[t, 2] = 1.0
+        if t == 0:
+            lo0 = v0
+            hi0 = v0
+            lo1 = v1
+            hi1 = v1
+        else:
+            lo0 = min(lo0, v0)
+            hi0 = max(hi0, v0)
+            lo1 = min(lo1, v1)
+            hi1 = max(hi1, v1)
+    if robust and not (lo0 < ql0 and ql0 < hi0 and lo1 < ql1 and ql1 < hi1):   # step 5
+        i = nb[0]
+        out_y[0] = Y[i, 0]
+        fit[0, 0] = Y[i, 0]
+        if misfit:
+            meas[0] = 0.0
+        return 1, FALLBACK
+    if kk < 3:                                            # step 6
+        for t in range(kk):
+            s = 0.0
+            fit[t, 0] = 0.0
+            s += Y[nb[t], 0] * Y[nb[t], 0]
+            if misfit:
+                meas[t] = s
+        return kk, UNDERDETERMINED
+    for t in range(kk):
+        v = Y[nb[t], 0]
+        same = same and _same_bits(Y0[t, 0], v)
+        Y0[t, 0] = v
+        Yk[t, 0] = v
+    if not same:
+        _fit_beta_21(A, Yk, kk, 3, 1, Aw, Rw, Vw, beta)
+    iwork[flag] = kk + 1
+    b0 = beta[0, 0]
+    b1 = beta[1, 0]
+    b2 = beta[2, 0]
+    s = 0.0
+    s += ql0 * b0
+    s += ql1 * b1
+    out_grad[0, 0] = b0
+    out_grad[1, 0] = b1
+    out_y[0] = s + b2
+    for t in range(kk):
+        s = 0.0
+        s += A[t, 0] * b0
+        s += A[t, 1] * b1
+        s += b2
+        fit[t, 0] = s
+        r = Y0[t, 0] - s
+        e = 0.0
+        e += r * r
+        if misfit:
+            meas[t] = e
+    return kk, FIT
+
+
+@kernels.row_kernel
+def _fit_row_any(XT, Y, kk, q, wrap, robust, misfit, out_y, out_grad, nb, fit, meas, sc):
+    """``_fit_row`` for any shape."""
     d = XT.shape[0]
     m = Y.shape[1]
     p = d + 1

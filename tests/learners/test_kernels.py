@@ -69,21 +69,27 @@ def _critic(rng, N, fill):
     return llr
 
 
-def _query(llr, q, sc, ix=NOIX):
+def _query(llr, q, sc, ix=NOIX, spare=None):
+    """``_query_row`` (or, with ``spare``, ``_query_row_spare``: then also the count selected)."""
     K = llr.spec.neighbours
-    out = (np.zeros(1), np.zeros((2, 1)), np.zeros(K, dtype=np.int64), np.zeros((K, 1)),
-           np.zeros(K))
-    cnt, st = L._query_row(llr.XT[0], ix, llr.Y[0], int(llr.fill[0]), q, llr._W, llr._wrap,
-                           True, False, K, *out, sc)
-    return (cnt, st), out
+    S = K + (spare or 0)
+    out = (np.zeros(1), np.zeros((2, 1)), np.zeros(S, dtype=np.int64), np.zeros((K, 1)),
+           np.zeros(S))
+    args = (llr.XT[0], ix, llr.Y[0], int(llr.fill[0]), q, llr._W, llr._wrap, True, False, K)
+    if spare is None:
+        return L._query_row(*args, *out, sc), out
+    cnt, st, sel = L._query_row_spare(*args, spare, *out, sc)
+    return (cnt, st), out, sel
 
 
+@pytest.mark.parametrize("spare", [0, 1])
 @pytest.mark.parametrize("N, fill, indexed", [(400, 400, False), (400, 9, False),
                                               (400, 200, False), (2000, 2000, False),
                                               (600, 600, True), (2000, 2000, True)])
-def test_requery_equals_a_fresh_query_after_one_update(N, fill, indexed):
+def test_requery_equals_a_fresh_query_after_one_update(N, fill, indexed, spare):
     """Through the scan (the scratch's distances reused) and, for a large memory, through
-    the spatial index (no distances kept: the merge, or a fresh query)."""
+    the spatial index (no distances kept: the merge, or a fresh query); with a spare
+    neighbour kept by the previous query (``_query_row_spare``), always the merge."""
     rng = np.random.default_rng(N + fill)
     llr = _critic(rng, N, fill)
     assert llr._indexed == (N >= L._INDEX_MIN_N)
@@ -94,7 +100,8 @@ def test_requery_equals_a_fresh_query_after_one_update(N, fill, indexed):
         q = np.array([rng.uniform(-np.pi, np.pi), rng.uniform(-8, 8)])
         if step % 5 == 0:
             q = llr.X[0, rng.integers(0, llr.fill[0])].copy()      # on a sample: ties
-        (c0, s0), prev = _query(llr, q, sc, ix)                     # the query at x_{k+1}
+        (c0, s0), prev, sel = _query(llr, q, sc, ix, spare)         # the query at x_{k+1}
+        assert sel == min(int(llr.fill[0]), 15 + spare)
         prev_n = int(llr.fill[0])
         # the critic update of step k, at a point near q (often a neighbour's slot moves)
         x = q + rng.normal(0, 0.05, 2)
@@ -110,10 +117,10 @@ def test_requery_equals_a_fresh_query_after_one_update(N, fill, indexed):
         (c1, s1), fresh = _query(llr, q, L._new_scratch(N, 15, 2, 1))     # the scan
         re = (np.zeros(1), np.zeros((2, 1)), prev[2].copy(), np.zeros((15, 1)), prev[4].copy())
         c2, s2 = L._requery_row(llr.XT[0], ix, llr.Y[0], n, q, llr._W, llr._wrap, True, False,
-                                15, *re, sc, prev_n, slot)
+                                15, *re, sc, prev_n, slot, sel)
         assert (c1, s1) == (c2, s2)
         for a, b in zip(fresh, re):
             np.testing.assert_array_equal(a[:c1] if a.ndim and a.shape[0] == 15 else a,
-                                          b[:c1] if b.ndim and b.shape[0] == 15 else b)
+                                          b[:c1] if b.ndim and b.shape[0] >= 15 else b)
     if fill == N:
         assert moved_neighbour > 0                # the re-selection branch ran too

@@ -360,6 +360,76 @@ def test_fit_of_small_integer_matrices(solver, data):
     _check(SOLVERS[solver], A, np.array(y, dtype=float)[:, None])
 
 
+def _fit_both(A, y):
+    """β of ``_fit_beta_21`` and of the general ``_fit_beta_any`` for regressors A (k, 3)."""
+    k = A.shape[0]
+    out = []
+    for fit in (L._fit_beta_21, L._fit_beta_any):
+        beta = np.full((3, 1), np.nan)
+        args = (A.copy(), y.copy(), k, 3, 1, np.zeros((k, 3)), np.zeros((3, 3)),
+                np.zeros((3, 3)), beta)
+        fit(*args) if fit is L._fit_beta_21 else fit(*args, np.zeros(3))
+        out.append(beta)
+    return out
+
+
+_REGRESSOR = st.one_of(st.floats(-10, 10, allow_subnormal=True), st.sampled_from(
+    [0.0, -0.0, 1.0, 1e-300, np.inf, -np.inf, np.nan, 3.0]))
+
+
+@settings(max_examples=400, deadline=None)
+# Two slope columns and a ones column: the actor's and critic's fits; values include exact
+# repeats (collinear or constant columns: the SVD path) and non-finite entries.
+@given(data=st.integers(3, 30).flatmap(lambda k: st.tuples(
+    st.lists(st.tuples(_REGRESSOR, _REGRESSOR, _REGRESSOR), min_size=k, max_size=k),
+    st.booleans())))
+def test_fit_of_two_slopes_and_one_output_is_the_general_fit_bit_for_bit(data):
+    rows, repeat = data
+    a = np.array(rows, dtype=float)
+    if repeat:                                     # many equal rows: rank-deficient fits
+        a[1::2] = a[0]
+    A = np.column_stack([a[:, :2], np.ones(len(a))])
+    special, general = _fit_both(A, a[:, 2:3])
+    np.testing.assert_array_equal(special.view(np.int64), general.view(np.int64))
+
+
+@settings(max_examples=300, deadline=None)
+# Query steps 4–6 for two inputs and one output (the actor's and critic's memories): the
+# written-out kernel against the general one, on every path (fallback, too few neighbours,
+# a fit, the reuse of the last fit's β on a repeated call), outputs compared bit for bit.
+@given(seed=st.integers(0, 2**32 - 1), kk=st.integers(1, 30), wrap=st.tuples(
+    st.booleans(), st.booleans()), robust=st.booleans(), misfit=st.booleans(),
+    degenerate=st.sampled_from(["none", "equal", "constant"]))
+def test_fit_row_of_two_inputs_and_one_output_is_the_general_kernel_bit_for_bit(
+        seed, kk, wrap, robust, misfit, degenerate):
+    rng = np.random.default_rng(seed)
+    N = 40
+    XT = np.vstack([rng.uniform(-np.pi, np.pi, N), rng.uniform(-8, 8, N)])
+    if degenerate == "equal":                     # rank-deficient fits: the SVD path
+        XT[:] = XT[:, :1]
+    elif degenerate == "constant":
+        XT[1] = 2.0
+    Y = rng.normal(size=(N, 1))
+    nb = rng.permutation(N)[:kk].astype(np.int64)
+    q = XT[:, nb[0]] + rng.normal(0, 0.3, 2) + (2 * np.pi if seed % 5 == 0 else 0.0)
+    wrap = np.array(wrap, dtype=np.bool_)
+    meas = rng.uniform(0, 1, 30)                  # the selection's distances, kept unless misfit
+    results = []
+    for fit_row in (L._fit_row_21, L._fit_row_any):
+        sc = L._new_scratch(N, 30, 2, 1)
+        calls = []
+        for _ in range(2):                        # the second call may reuse β
+            out = (np.zeros(1), np.zeros((2, 1)), nb.copy(), np.zeros((30, 1)),
+                   meas.copy())
+            cnt, status = fit_row(XT, Y, kk, q, wrap, robust, misfit, *out, sc)
+            calls.append((cnt, status, *out))
+        results.append(calls)
+    for a, b in zip(*results):
+        assert a[:2] == b[:2]
+        for x, y in zip(a[2:], b[2:]):
+            np.testing.assert_array_equal(x.view(np.int64), y.view(np.int64))
+
+
 def _first_lowest(s):
     """Insert step 4's slot, by definition: the first index of the smallest score by ``<``
     from slot 0 (so NaN never wins, and a NaN in slot 0 keeps slot 0), ties (−0.0 == +0.0)
