@@ -29,7 +29,7 @@ from plants.arm import _rk4_row
 from rewards.arm import _setpoint_row
 
 
-@njit(cache=True)
+@njit  # not cached: a cached copy would keep stale copies of the kernels it calls
 def _queries(XT, ix, Y, n, pts, W, wrap, robust, misfit, K, reps):  # pragma: no cover - jit
     d = XT.shape[0]
     m = Y.shape[1]
@@ -48,7 +48,7 @@ def _queries(XT, ix, Y, n, pts, W, wrap, robust, misfit, K, reps):  # pragma: no
     return c
 
 
-@njit(cache=True)
+@njit  # not cached: a cached copy would keep stale copies of the kernels it calls
 def _query_updates(XT, ix, Y, S, Tr, n, last, pts, ys, W, wrap, robust, misfit, K, keep, gain,
                    trace_decay, alpha, low, high, reps):  # pragma: no cover - jit
     d = XT.shape[0]
@@ -69,7 +69,7 @@ def _query_updates(XT, ix, Y, S, Tr, n, last, pts, ys, W, wrap, robust, misfit, 
     return n
 
 
-@njit(cache=True)
+@njit  # not cached: a cached copy would keep stale copies of the kernels it calls
 def _plant_reward(xs, us, pp, rparams, rflags, reps):  # pragma: no cover - jit
     xn = np.zeros(2)
     parts = np.zeros(3)

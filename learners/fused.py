@@ -44,12 +44,16 @@ def _clip(v, lo, hi):  # pragma: no cover - jit
     return w if w < hi else hi
 
 
-@kernels.row_kernel
+@njit(cache=True, inline="always")
 def _critic_x(XT, ix, Y, fill, x, W, wrap, robust, misfit, K, y, g, nb, fit, meas, sc, reuse,
               prev, prev_n, slot, prev_nb, prev_meas, prev_sel):  # pragma: no cover - jit
     """The critic's query at x_k: ``_requery_row`` from the previous query at x_{k+1} (its
     ``prev_sel`` nearest in prev_nb/prev_meas, its distances in ``sc``) if x_k is that point
-    and the memory had a sample then, else ``_query_row``. The same results either way."""
+    and the memory had a sample then, else ``_query_row``. The same results either way.
+
+    Inlined into the loop: compiled and cached on its own, it would keep a copy of the
+    ``learners.llr`` kernels it calls, which numba's cache does not renew when llr.py
+    changes (only the loop's closure digest does)."""
     same = reuse and prev_n > 0
     for i in range(x.shape[0]):
         same &= x[i] == prev[i]

@@ -184,6 +184,31 @@ def test_source_digest_follows_the_sources(tmp_path, monkeypatch):
     assert a != kernels.source_digest("learners.llr", "rewards.arm")
 
 
+@pytest.mark.parametrize("module", ["learners.fused", "learners.fused_nav", "bench.profile"])
+def test_no_separately_cached_kernel_calls_another_files_kernels(module):
+    """numba renews a cached function when its own file changes, not when a kernel it calls
+    from another file does, and a cached caller keeps its copy of that kernel's code: such a
+    caller is inlined (``inline="always"``: compiled into the digest-keyed loop), not cached,
+    or the loop itself (its closure holds the sources' digest)."""
+    import importlib
+
+    from numba.core.caching import NullCache
+    from numba.core.registry import CPUDispatcher
+    mod = importlib.import_module(module)
+    for name, f in vars(mod).items():
+        if not isinstance(f, CPUDispatcher) or f.py_func.__module__ != module:
+            continue
+        if f.targetoptions.get("inline") == "always" or isinstance(f._cache, NullCache):
+            continue
+        if f.py_func.__closure__ and any(c.cell_contents == getattr(mod, "_DEPS", None)
+                                         for c in f.py_func.__closure__):
+            continue
+        callees = [g for n in f.py_func.__code__.co_names
+                   if isinstance(g := f.py_func.__globals__.get(n), CPUDispatcher)]
+        foreign = [g.py_func.__qualname__ for g in callees if g.py_func.__module__ != module]
+        assert not foreign, f"{module}.{name} is cached and calls {foreign}"
+
+
 NAV = """
 name = "fused-nav"
 seed = 8

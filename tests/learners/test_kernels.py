@@ -85,7 +85,8 @@ def _query(llr, q, sc, ix=NOIX, spare=None):
 @pytest.mark.parametrize("spare", [0, 1])
 @pytest.mark.parametrize("N, fill, indexed", [(400, 400, False), (400, 9, False),
                                               (400, 200, False), (2000, 2000, False),
-                                              (600, 600, True), (2000, 2000, True)])
+                                              (600, 600, True), (2000, 2000, True),
+                                              (2000, 700, True)])
 def test_requery_equals_a_fresh_query_after_one_update(N, fill, indexed, spare):
     """Through the scan (the scratch's distances reused) and, for a large memory, through
     the spatial index (no distances kept: the merge, or a fresh query); with a spare
