@@ -184,12 +184,21 @@ def test_source_digest_follows_the_sources(tmp_path, monkeypatch):
     assert a != kernels.source_digest("learners.llr", "rewards.arm")
 
 
-@pytest.mark.parametrize("module", ["learners.fused", "learners.fused_nav", "bench.profile"])
+def _project_modules():
+    import importlib
+    import pkgutil
+    for pkg in ("learners", "plants", "rewards", "bench"):
+        for m in pkgutil.walk_packages(importlib.import_module(pkg).__path__, pkg + "."):
+            if not m.name.endswith("__main__"):
+                yield m.name
+
+
+@pytest.mark.parametrize("module", sorted(_project_modules()))
 def test_no_separately_cached_kernel_calls_another_files_kernels(module):
     """numba renews a cached function when its own file changes, not when a kernel it calls
     from another file does, and a cached caller keeps its copy of that kernel's code: such a
     caller is inlined (``inline="always"``: compiled into the digest-keyed loop), not cached,
-    or the loop itself (its closure holds the sources' digest)."""
+    or a trial loop whose closure holds its sources' digest (``kernels.source_digest``)."""
     import importlib
 
     from numba.core.caching import NullCache
