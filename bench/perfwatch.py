@@ -4,8 +4,8 @@ Each run executes the benchmarks with ``--benchmark-save`` into a file storage (
 uses ``DIR/benchmarks``) and, when an earlier run of the same machine and interpreter is
 stored there, compares with the latest one (``--benchmark-compare``) and fails on a
 benchmark's :data:`STATISTIC` (of the CPU time per round) more than :data:`THRESHOLD_PCT`
-percent slower (``--benchmark-compare-fail``). The regressions come back as lines in the
-style of the nightly's claim regressions::
+percent slower, confirmed by a second run of that benchmark (``run``). The regressions come
+back as lines in the style of the nightly's claim regressions::
 
     benchmark test_bench_llr.py::test_bench_llr_query_b50_n2000_k25: min 2.41 ms vs
     1.19 ms (+103 %, threshold +50 %)
@@ -20,6 +20,7 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -78,8 +79,13 @@ def _fmt(seconds: float) -> str:
 
 def compare(previous: Path, current: Path, threshold: float = THRESHOLD_PCT) -> list[str]:
     """Regression lines for every benchmark whose :data:`STATISTIC` grew by more than
-    ``threshold`` %."""
-    before, now = _statistics(previous), _statistics(current)
+    ``threshold`` % (one run each; ``run`` confirms them with a second)."""
+    return [line for _, line in _regressed(_statistics(previous), _statistics(current),
+                                           threshold)]
+
+
+def _regressed(before: dict[str, float], now: dict[str, float],
+               threshold: float) -> list[tuple[str, str]]:
     lines = []
     for name, value in sorted(now.items()):
         old = before.get(name)
@@ -87,24 +93,23 @@ def compare(previous: Path, current: Path, threshold: float = THRESHOLD_PCT) -> 
             continue
         change = value / old * 100.0 - 100.0
         if change > threshold:
-            lines.append(f"benchmark {name.split('/')[-1]}: {STATISTIC} {_fmt(value)} vs "
-                         f"{_fmt(old)} (+{change:.0f} %, threshold +{threshold:g} %)")
+            lines.append((name, f"benchmark {name.split('/')[-1]}: {STATISTIC} {_fmt(value)} "
+                                f"vs {_fmt(old)} (+{change:.0f} %, threshold +{threshold:g} %)"))
     return lines
 
 
-def run(storage: Path, name: str, threshold: int = THRESHOLD_PCT, select: str | None = None,
-        env: dict[str, str] | None = None, tests: Path = TESTS) -> PerfRun:
-    """Run the benchmarks, save them as ``name`` in ``storage``, compare with the latest
-    earlier run there (if any)."""
-    storage = Path(storage).resolve()
-    if not tests.is_dir():
-        return PerfRun(None, None, skipped=f"no benchmarks at {tests} (not a source tree)")
-    storage.mkdir(parents=True, exist_ok=True)
-    earlier = _runs(storage)
-    previous = earlier[-1] if earlier else None
+def _node(fullname: str, tests: Path) -> str:
+    """pytest's node id of a benchmark from its saved ``fullname``."""
+    file, _, rest = fullname.partition("::")
+    path = ROOT / file if (ROOT / file).is_file() else tests / Path(file).name
+    return f"{path}::{rest}"
+
+
+def _pytest(targets: list[str], storage: Path, name: str, select: str | None,
+            env: dict[str, str] | None, compare_with: bool) -> subprocess.CompletedProcess:
     # one process (-n 0 --dist no: the suite's own addopts spread tests over every core, and
     # pytest-benchmark measures nothing under xdist)
-    cmd = [sys.executable, "-m", "pytest", str(tests), "-q", "-p", "no:cacheprovider",
+    cmd = [sys.executable, "-m", "pytest", *targets, "-q", "-p", "no:cacheprovider",
            "-n", "0", "--dist", "no",
            "--benchmark-enable", "--benchmark-only", "--benchmark-warmup=on",
            "--benchmark-min-rounds=15", "--benchmark-timer=time.process_time",
@@ -112,21 +117,56 @@ def run(storage: Path, name: str, threshold: int = THRESHOLD_PCT, select: str | 
            f"--benchmark-save={name}", "--benchmark-columns=min,median,max,rounds"]
     if select:
         cmd += ["-k", select]
-    if previous is not None:
-        cmd += ["--benchmark-compare", f"--benchmark-compare-fail={STATISTIC}:{threshold}%"]
+    if compare_with:
+        cmd += ["--benchmark-compare"]
     # not an xdist worker's environment either (the suite runs this from one): pytest-benchmark
     # reads PYTEST_XDIST_WORKER and would disable every benchmark
     base = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_XDIST")}
-    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True,
+    return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True,
                           env={**base, **(env or {})})
+
+
+def run(storage: Path, name: str, threshold: int = THRESHOLD_PCT, select: str | None = None,
+        env: dict[str, str] | None = None, tests: Path = TESTS) -> PerfRun:
+    """Run the benchmarks, save them as ``name`` in ``storage``, compare with the latest
+    earlier run there (if any).
+
+    A benchmark over the threshold is run a second time (into a scratch storage) and counts
+    as a regression only if the better of its two runs still is: the machine's cores change
+    speed from minute to minute (the CI machine's two vCPUs once ran the same code at speeds
+    2x apart), which a slower code path does not escape but a one-off slow phase does.
+    ``returncode`` is pytest's, or 1 for a confirmed regression."""
+    storage = Path(storage).resolve()
+    if not tests.is_dir():
+        return PerfRun(None, None, skipped=f"no benchmarks at {tests} (not a source tree)")
+    storage.mkdir(parents=True, exist_ok=True)
+    earlier = _runs(storage)
+    previous = earlier[-1] if earlier else None
+    proc = _pytest([str(tests)], storage, name, select, env, previous is not None)
     saved = next((p for p in reversed(_runs(storage)) if p not in earlier), None)
     result = PerfRun(saved, previous, returncode=proc.returncode,
                      output=proc.stdout + proc.stderr)
-    if previous is not None and saved is not None:
-        result.regressions = compare(previous, saved, threshold)
-    if proc.returncode != 0 and not result.regressions:
+    if proc.returncode != 0:
         tail = (proc.stdout + proc.stderr).strip().splitlines()[-1:] or [""]
         result.regressions = [f"benchmark run failed (pytest exit {proc.returncode}): {tail[0]}"]
+        return result
+    if previous is None or saved is None:
+        return result
+    before, now = _statistics(previous), _statistics(saved)
+    over = _regressed(before, now, threshold)
+    if over:
+        with tempfile.TemporaryDirectory() as scratch:
+            again = _pytest([_node(n, tests) for n, _ in over], Path(scratch), name, None, env,
+                            False)
+            result.output += again.stdout + again.stderr
+            runs = _runs(Path(scratch))
+            if again.returncode == 0 and runs:
+                second = _statistics(runs[-1])
+                now = {k: min(v, second.get(k, v)) for k, v in now.items()}
+            over = _regressed(before, now, threshold)
+    result.regressions = [line for _, line in over]
+    if over:
+        result.returncode = 1
     return result
 
 

@@ -10,6 +10,8 @@ spread it was chosen from).
 
 from __future__ import annotations
 
+import pytest
+
 from bench import perfwatch
 
 SELECT = "test_bench_llr_query_b50_n2000_k25"
@@ -51,3 +53,37 @@ def test_nightly_hook_is_off_unless_asked(tmp_path, monkeypatch):
     monkeypatch.delenv(perfwatch.ENV_ENABLE, raising=False)
     assert perfwatch.nightly(tmp_path, "2026-01-01") == []
     assert not (tmp_path / "benchmarks").exists()
+
+
+def _fake_pytest(values):
+    """A stand-in for ``perfwatch._pytest`` that saves the next of ``values`` as the min of
+    one benchmark (pytest-benchmark's file layout), so that the confirmation logic is tested
+    without timing anything."""
+    import json
+    import subprocess
+    calls = []
+
+    def fake(targets, storage, name, select, env, compare_with):
+        calls.append(targets)
+        folder = storage / "Linux-test"
+        folder.mkdir(parents=True, exist_ok=True)
+        number = len(list(folder.glob("*.json"))) + 1
+        (folder / f"{number:04d}_{name}.json").write_text(json.dumps({"benchmarks": [
+            {"fullname": "tests/perf/test_bench_llr.py::t", "stats": {"min": values.pop(0)}}]}))
+        return subprocess.CompletedProcess([], 0, "", "")
+    return fake, calls
+
+
+@pytest.mark.parametrize("second, regressed", [(1.1e-3, False), (2.2e-3, True)])
+def test_a_regression_counts_only_if_a_second_run_confirms_it(tmp_path, monkeypatch, second,
+                                                                regressed):
+    storage = tmp_path / "benchmarks"
+    fake, calls = _fake_pytest([1e-3, 2e-3, second])
+    monkeypatch.setattr(perfwatch, "_pytest", fake)
+    assert perfwatch.run(storage, "night1", tests=tmp_path).ok
+    res = perfwatch.run(storage, "night2", tests=tmp_path)        # +100 %, then run again
+    assert len(calls) == 3 and calls[2] == [f"{perfwatch.ROOT}/tests/perf/test_bench_llr.py::t"]
+    assert res.ok is not regressed and (res.returncode != 0) is regressed
+    if regressed:       # the better of the two runs is reported
+        assert res.regressions == [
+            "benchmark test_bench_llr.py::t: min 2 ms vs 1 ms (+100 %, threshold +50 %)"]
