@@ -133,8 +133,8 @@ def run(storage: Path, name: str, threshold: int = THRESHOLD_PCT, select: str | 
 
     A benchmark over the threshold is run a second time (into a scratch storage) and counts
     as a regression only if the better of its two runs still is: the machine's cores change
-    speed from minute to minute (the CI machine's two vCPUs once ran the same code at speeds
-    2x apart), which a slower code path does not escape but a one-off slow phase does.
+    speed from minute to minute (the figures are in the speed issue's notes), which a slower
+    code path does not escape but a one-off slow phase does.
     ``returncode`` is pytest's, or 1 for a confirmed regression."""
     storage = Path(storage).resolve()
     if not tests.is_dir():
