@@ -1006,6 +1006,7 @@ def _requery_row(XT, ix, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, n
     have_dist = iwork[iwork.shape[0] - _HAVE_DIST] == 1
     ds = _distance_one(q, XT, slot, W, wrap)
     kk = min(n, K)
+    merge = True                     # (d_slot, slot) into the K nearest of the unmoved samples
     if prev_sel > K and prev_n > K:
         last = K
         for t in range(K + 1):
@@ -1014,7 +1015,6 @@ def _requery_row(XT, ix, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, n
         for t in range(last, K):
             nb[t] = nb[t + 1]
             meas[t] = meas[t + 1]
-        listed = False
     else:
         listed = False
         if prev_n >= K:
@@ -1026,8 +1026,8 @@ def _requery_row(XT, ix, Y, n, q, W, wrap, robust, misfit, K, out_y, out_grad, n
                                   nb, fit, meas, sc)
             dist[slot] = ds
             kk = _select_into(dist, n, kk, meas, nb, bmin, iwork)
-            listed = True
-    if not listed:
+            merge = False
+    if merge:
         if have_dist:
             dist[slot] = ds
         if ds < meas[kk - 1] or (ds == meas[kk - 1] and slot < nb[kk - 1]):
