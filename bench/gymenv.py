@@ -2,19 +2,21 @@
 
 ::
 
-    import gymnasium, bench.gymenv                      # the import registers the ids below
-    env = gymnasium.make("rewardlab/Arm-quadratic-v0")  # or, without the import:
+    import gymnasium
+    env = gymnasium.make("rewardlab/Arm-quadratic-v0")  # after `pip install .`; or, anywhere:
     env = gymnasium.make("bench.gymenv:rewardlab/Arm-quadratic-v0")
     obs, info = env.reset(seed=7)                       # = experiment 7 of the engel2014 grid
 
 Ids (``rewardlab/<Plant>-<reward>-v0``): ``Arm-quadratic``, ``Arm-absolute``, ``Arm-sqrt`` (the
 ``engel2014`` grid: Engel et al., 1-DOF arm, x_0 = [π, 0], 100 steps of 0.02 s) and
 ``Unicycle-sparse``, ``Unicycle-shaped``, ``Unicycle-robotis`` (the ``shaping`` grid: the
-continuing TurtleBot3-like task, blocks of 1000 steps of 0.1 s). Registration: Gymnasium 1.x
-has no plugin entry points (they were removed in 1.0), so the ids exist once this module is
-imported, which the ``"bench.gymenv:<id>"`` form of ``make`` does by itself. The
-``gymnasium.envs`` entry point in ``pyproject.toml`` (:func:`register_envs`) is what the 0.26-0.29
-plugin loader read; it is kept for tools that still scan that group.
+continuing TurtleBot3-like task, blocks of 1000 steps of 0.1 s).
+
+Registration: importing this module registers the ids. Gymnasium 1.x has no plugin loader (0.26-0.29 called the ``gymnasium.envs`` entry points, which
+``pyproject.toml`` still declares, :func:`register_envs`; 1.0 removed the loader), so an install
+puts ``rewardlab-gymnasium.pth`` into site-packages, which imports this module right after the
+first ``import gymnasium`` (:mod:`bench._gymnasium_hook`). The ``"bench.gymenv:<id>"`` form of
+``make`` imports it too.
 
 What an environment is, following ``bench/runner.py`` (the only training loop) exactly:
 
