@@ -3,7 +3,7 @@
 A ``.pth`` file has to sit at the top of site-packages, which no pyproject.toml table of
 setuptools can place, so ``build_py`` copies it there; it makes ``gymnasium.make("rewardlab/...")``
 work without importing anything first (Gymnasium 1.x has no plugin loader; see
-``bench/_gymnasium_hook.py``).
+``_rewardlab_gymnasium.py``).
 """
 
 from pathlib import Path

@@ -596,7 +596,8 @@ def text_report(check_: Check, results: Path) -> str:
         warning = next((r.by_seed[s].warning for r in check_.results if r.by_seed[s].warning),
                        "")
         if warning:
-            notes.append(f"- base seed {s}: {warning}; every verdict is inconclusive")
+            where = f"base seed {s}: " if s is not None else ""
+            notes.append(f"- {where}{warning}; every verdict is inconclusive")
     for r in check_.results:
         for s, v in r.by_seed.items():
             reasons = "; ".join(x for x in [v.error] + [f"{p.name}: {p.reason}"

@@ -15,7 +15,7 @@ continuing TurtleBot3-like task, blocks of 1000 steps of 0.1 s).
 Registration: importing this module registers the ids. Gymnasium 1.x has no plugin loader (0.26-0.29 called the ``gymnasium.envs`` entry points, which
 ``pyproject.toml`` still declares, :func:`register_envs`; 1.0 removed the loader), so an install
 puts ``rewardlab-gymnasium.pth`` into site-packages, which imports this module right after the
-first ``import gymnasium`` (:mod:`bench._gymnasium_hook`). The ``"bench.gymenv:<id>"`` form of
+first ``import gymnasium`` (:mod:`_rewardlab_gymnasium`). The ``"bench.gymenv:<id>"`` form of
 ``make`` imports it too.
 
 What an environment is, following ``bench/runner.py`` (the only training loop) exactly:

@@ -1,4 +1,4 @@
-"""The plugin point for Gymnasium 1.x (bench/_gymnasium_hook.py and rewardlab-gymnasium.pth):
+"""The plugin point for Gymnasium 1.x (_rewardlab_gymnasium.py and rewardlab-gymnasium.pth):
 ``gymnasium.make("rewardlab/Arm-quadratic-v0")`` in a fresh interpreter, with nothing imported
 first, finds the id; an interpreter that never imports gymnasium imports nothing heavy; a
 broken registration is a warning and not a failed ``import gymnasium``."""
@@ -18,13 +18,13 @@ from pathlib import Path
 
 import pytest
 
-from bench import _gymnasium_hook as hook
+import _rewardlab_gymnasium as hook
 
 ROOT = Path(__file__).resolve().parents[2]
 PTH = "rewardlab-gymnasium.pth"
 MAKE = textwrap.dedent("""
     import sys
-    print("before:", sorted(m for m in ("gymnasium", "numpy", "bench.gymenv") if m in sys.modules))
+    print("before:", sorted(m for m in ("gymnasium", "numpy", "bench") if m in sys.modules))
     import gymnasium
     from gymnasium.utils.env_checker import check_env
     env = gymnasium.make("rewardlab/Arm-quadratic-v0")
@@ -57,7 +57,7 @@ def test_the_pth_file_makes_the_plain_id_work_in_a_fresh_interpreter(tmp_path):
     done = _without_site(tmp_path, hook_on=True)
     assert done.returncode == 0, done.stderr
     lines = done.stdout.splitlines()
-    assert lines[0] == "before: []"          # the hook imported neither gymnasium nor numpy
+    assert lines[0] == "before: []"          # the hook imported neither gymnasium, numpy nor bench
     assert lines[-1] == "made: rewardlab/Arm-quadratic-v0 100 SourceFileLoader"
 
 

@@ -127,6 +127,8 @@ def test_claims_and_report_work_on_a_policy_grid(results, tmp_path):
     res = cli("claims", "engel2014", "--results", str(results), "--grid", "engel2014-policy")
     assert res.returncode in (0, 1), res.stderr  # 1: claims not as recorded (it learns nothing)
     assert "| T3-quadratic" in res.stdout and "Traceback" not in res.stderr
+    # another grid's claims run under the seed it was run with: no "base seed None" anywhere
+    assert "only 4 of the 200 experiments" in res.stdout and "None" not in res.stdout
     res = cli("report", str(results), "--grid", "engel2014-policy", "--paper", "engel2014",
               "-o", str(tmp_path / "rep"))
     assert res.returncode == 0, res.stderr

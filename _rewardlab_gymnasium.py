@@ -10,6 +10,10 @@ Gymnasium's own import run to its end and then imports :mod:`bench.gymenv`, whos
 registers the ids. So an interpreter that never imports gymnasium pays for this module only, and
 one that does pays for :mod:`bench.gymenv`'s import (numpy is gymnasium's already).
 
+It is a top-level module, not part of :mod:`bench`, on purpose: importing ``bench`` at
+interpreter start would fix which copy of it every later import gets (the installed one, even
+when the interpreter runs in a checkout whose ``bench`` comes first on ``sys.path``).
+
 A failure of the registration is a ``RuntimeWarning`` naming the error, never a failed
 ``import gymnasium``. ``REWARDLAB_GYMNASIUM_HOOK=0`` in the environment switches the hook off.
 """
