@@ -45,6 +45,8 @@ THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
 # the job's viewer logs) is about one seed's worth (docs/performance.md). Small jobs also
 # keep the tail short: the last job's results are written after every core is idle.
 JOB_OVERHEAD = 1.0
+# The smallest job of a plan's tail (bench.executor._split_tail), in seeds.
+MIN_TAIL_JOB = 2
 
 
 @dataclass(frozen=True)
@@ -109,10 +111,11 @@ def _makespan(sizes: list[int], workers: int) -> float:
 
 
 def plan(missing: dict[int, list[int]], workers: int) -> list[Job]:
-    """Split each cell's missing seeds into chunks so that all workers stay busy.
+    """Split each cell's missing seeds into jobs so that all workers stay busy to the end.
 
     Tries 1 … 8 chunks per cell and keeps the split with the shortest estimated makespan
-    (fewer, larger batches on a tie: they amortise the per-step overhead better).
+    (fewer, larger batches on a tie: they amortise the per-step overhead better), then
+    shortens the tail (:func:`_split_tail`). Jobs are handed out in this order.
     """
     best: tuple[float, int, list[Job]] | None = None
     for parts in range(1, 9):
@@ -123,7 +126,33 @@ def plan(missing: dict[int, list[int]], workers: int) -> list[Job]:
             best = (span, parts, jobs)
         if workers <= 1:
             break
-    return best[2] if best else []
+    return _split_tail(best[2], workers) if best else []
+
+
+def _split_tail(jobs: list[Job], workers: int) -> list[Job]:
+    """The last round of jobs (one per worker) split in halves, the second halves again, and so
+    on down to :data:`MIN_TAIL_JOB` seeds: the jobs get smaller towards the end, so the workers
+    finish within a small job of each other. With equal chunks the last round would end as
+    unevenly as its jobs' costs differ (the cells' rewards learn at different speeds), and
+    the parent writes the last job's results and logs after the other core went idle. Jobs
+    are handed out largest first, and only when there are more jobs than workers is the tail
+    split, so the largest job stays the chunk the makespan search chose (what the memory
+    checks assume)."""
+    if workers <= 1 or len(jobs) <= workers:
+        return jobs   # every job starts at once: nothing to balance at the end
+    jobs = sorted(jobs, key=lambda j: -len(j.seeds))   # stable: the largest first
+    head, tail = jobs[:-workers], jobs[-workers:]
+    while tail:
+        rest = []
+        for job in tail:
+            if len(job.seeds) < 2 * MIN_TAIL_JOB:
+                head.append(job)
+                continue
+            half = -(-len(job.seeds) // 2)
+            head.append(Job(job.cell, job.seeds[:half]))
+            rest.append(Job(job.cell, job.seeds[half:]))
+        tail = rest
+    return head
 
 
 # ------------------------------------------------------------------ workers

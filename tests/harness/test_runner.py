@@ -4,7 +4,11 @@ import numpy as np
 import pytest
 
 from bench import registry, runner, store
-from bench.executor import Job, plan, run_grid
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from bench.executor import MIN_TAIL_JOB, Job, plan, run_grid
+from bench.validate import PLAN_MAX_CHUNKS
 from bench.grid import Grid, resolve_all
 from learners.uniform import UniformRandom
 from plants.arm import Arm
@@ -160,6 +164,33 @@ def test_planner_keeps_workers_busy():
     assert plan({0: [1, 2, 3]}, workers=1) == [Job(0, (1, 2, 3))]
     seeds = sorted(s for j in plan({0: list(range(7))}, workers=3) for s in j.seeds)
     assert seeds == list(range(7))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.integers(0, 60), min_size=1, max_size=6), st.integers(1, 6))
+def test_plan_covers_every_seed_once_and_its_tail_shrinks(sizes, workers):
+    missing = {c: list(range(100 * c, 100 * c + n)) for c, n in enumerate(sizes)}
+    jobs = plan(missing, workers)
+    for c, seeds in missing.items():   # each seed exactly once, in its own cell's jobs
+        assert sorted(s for j in jobs if j.cell == c for s in j.seeds) == seeds
+    assert all(j.seeds and list(j.seeds) == sorted(j.seeds) for j in jobs)
+    assert all(j.seeds == tuple(range(j.seeds[0], j.seeds[-1] + 1)) for j in jobs)
+    if not jobs:
+        return
+    # the largest job is the equal split's chunk (what the memory checks assume): at least
+    # a cell's seeds over validate.PLAN_MAX_CHUNKS
+    assert max(len(j.seeds) for j in jobs) >= -(-max(sizes) // PLAN_MAX_CHUNKS)
+    if workers > 1 and len(jobs) > workers:   # the last round: halves of the largest, or small
+        largest = max(len(j.seeds) for j in jobs)
+        assert all(len(j.seeds) < 2 * MIN_TAIL_JOB or 2 * len(j.seeds) <= largest + 1
+                   for j in jobs[-workers:])
+
+
+def test_the_tail_of_the_engel2014_plan_ends_in_small_jobs():
+    jobs = plan({0: list(range(50)), 1: list(range(50)), 2: list(range(50))}, workers=2)
+    sizes = [len(j.seeds) for j in jobs]
+    assert sizes[:4] == [25, 25, 25, 25] and max(sizes[-2:]) < 2 * MIN_TAIL_JOB
+    assert sizes == sorted(sizes, reverse=True)
 
 
 def test_continuing_schedule_does_not_reset_between_trials():

@@ -8,9 +8,9 @@ import shutil
 from logs_helpers import log_files, rerun_cli, rewardlab
 
 
-def run(out, *args):
-    res = rewardlab("run", "smoke", "--out", str(out), "--workers", "2", "--progress", "none",
-                    *args)
+def run(out, *args, workers=2):
+    res = rewardlab("run", "smoke", "--out", str(out), "--workers", str(workers), "--progress",
+                    "none", *args)
     assert res.returncode == 0, res.stderr
     assert "warning" not in res.stderr, res.stderr
     return res
@@ -37,17 +37,23 @@ def test_rrd_compare_tells_different_recordings_apart(smoke):
     assert rerun_cli("rrd", "compare", str(a), str(b)).returncode != 0
 
 
-def test_logs_rewritten_from_parquet_equal_the_originals(smoke, tmp_path):
+# A rewrite from Parquet writes one file per run of consecutive seeds of a cell, a job one file
+# per job: the names agree where each job holds a whole cell, as with one worker (with more,
+# the plan splits its last jobs, bench.executor._split_tail, and a rewrite merges their files).
+def test_logs_rewritten_from_parquet_equal_the_originals(tmp_path):
+    first = tmp_path / "first"
+    run(first, workers=1)
     copy = tmp_path / "copy"
-    shutil.copytree(smoke, copy)
+    shutil.copytree(first, copy)
     for d in copy.rglob("logs"):
         shutil.rmtree(d)
     res = run(copy)
     assert "nothing to compute" in res.stdout
-    for a in log_files(smoke, "mcap"):
-        assert (copy / a.relative_to(smoke)).read_bytes() == a.read_bytes(), a.name
-    for a in log_files(smoke, "rrd"):
-        res = rerun_cli("rrd", "compare", str(a), str(copy / a.relative_to(smoke)))
+    assert log_files(first, "mcap") and log_files(first, "rrd")
+    for a in log_files(first, "mcap"):
+        assert (copy / a.relative_to(first)).read_bytes() == a.read_bytes(), a.name
+    for a in log_files(first, "rrd"):
+        res = rerun_cli("rrd", "compare", str(a), str(copy / a.relative_to(first)))
         assert res.returncode == 0, res.stderr[-3000:]
 
 
@@ -56,7 +62,7 @@ def test_final_logs_from_the_final_trial_equal_logs_from_every_trial(tmp_path):
     (``Trajectories.final_trial``); the logs written from that equal the logs rewritten from
     the stored Parquet files, which hold every trial."""
     first = tmp_path / "first"
-    run(first, "--log", "final")
+    run(first, "--log", "final", workers=1)
     copy = tmp_path / "copy"
     shutil.copytree(first, copy)
     for d in copy.rglob("logs"):
