@@ -61,6 +61,23 @@ def write_with(path: Path, writer: Callable[[Path], None],
                check: Callable[[Path], None] | None = None) -> None:
     """Call ``writer(tmp)`` on a temporary name beside ``path``, ``check(tmp)`` if given (it
     raises on an incomplete file), and rename it into place."""
+    tmp_path = stage(path, writer, sync=True)
+    try:
+        if check is not None:
+            check(tmp_path)
+        os.replace(tmp_path, path)
+    except BaseException as err:
+        _discard(tmp_path)
+        failure = storage_error(err, path) if isinstance(err, Exception) else None
+        if failure is not None:
+            raise failure from None
+        raise
+
+
+def stage(path: Path, writer: Callable[[Path], None], sync: bool = True) -> Path:
+    """The first half of :func:`write_with`: ``writer(tmp)`` on a temporary name beside
+    ``path`` (fsync'ed if ``sync``); returns that name. :func:`commit` renames it into place;
+    until then it is a stray temporary file (:func:`remove_stale`)."""
     path = Path(path)
     tmp_path: Path | None = None
     try:
@@ -70,21 +87,42 @@ def write_with(path: Path, writer: Callable[[Path], None],
         tmp_path = Path(tmp)
         os.chmod(tmp_path, 0o666 & ~_umask())  # mkstemp makes 0600; results are ordinary files
         writer(tmp_path)
-        with open(tmp_path, "rb+") as fh:
-            os.fsync(fh.fileno())
-        if check is not None:
-            check(tmp_path)
-        os.replace(tmp_path, path)
+        if sync:
+            _fsync(tmp_path)
+        return tmp_path
     except BaseException as err:
         if tmp_path is not None:
-            try:
-                tmp_path.unlink(missing_ok=True)
-            except OSError:
-                pass
+            _discard(tmp_path)
         failure = storage_error(err, path) if isinstance(err, Exception) else None
         if failure is not None:
             raise failure from None
         raise
+
+
+def commit(tmp_path: Path, path: Path) -> None:
+    """Fsync ``tmp_path`` (written by :func:`stage`, maybe in another process, maybe without
+    its fsync) and rename it to ``path``."""
+    try:
+        _fsync(tmp_path)
+        os.replace(tmp_path, path)
+    except BaseException as err:
+        _discard(tmp_path)
+        failure = storage_error(err, path) if isinstance(err, Exception) else None
+        if failure is not None:
+            raise failure from None
+        raise
+
+
+def _fsync(path: Path) -> None:
+    with open(path, "rb+") as fh:
+        os.fsync(fh.fileno())
+
+
+def _discard(path: Path) -> None:
+    try:
+        Path(path).unlink(missing_ok=True)
+    except OSError:
+        pass
 
 
 def _umask() -> int:

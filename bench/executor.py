@@ -1,7 +1,10 @@
 """Plan (cell, seed chunk) jobs, run them in local worker processes, write their results.
 
-Results are written by this (the parent) process as jobs finish, one seed at a time, so a crash
-loses at most the jobs that were running. Row i of a batch depends on its seed alone, so the
+Results are committed by this (the parent) process as jobs finish, one seed at a time, so a
+crash loses at most the jobs that were running: the local pool's workers write each seed's
+Parquet files under temporary names in the cell's folder (``store.stage_seeds``), the parent
+fsyncs and renames them and records them in the manifest, the commit point (the Dask
+executor's workers send the encoded bytes instead, as they need not share the disk). Row i of a batch depends on its seed alone, so the
 chunking and the number of workers never change a number.
 
 Order of a run (:func:`run_grid`): everything is checked before anything is written (the grid,
@@ -62,7 +65,10 @@ class JobOutcome:
     error: str | None = None
     wall: float = 0.0
     encoded: Any = None
-    """The seed files as bytes (``store.encode_seeds``), encoded where the job ran."""
+    """The seed files as bytes (``store.encode_seeds``), encoded where the job ran, or
+    written there under temporary names (``store.stage_seeds``)."""
+    storage: tuple[str, str] | None = None
+    """A storage failure where the job ran (problem, fix): the parent stops the run with it."""
 
 
 @dataclass
@@ -171,18 +177,26 @@ def _report(steps: int) -> None:
 
 
 def execute_job(cell: ResolvedCell, job: Job,
-                progress: Callable[[int], None] | None = None, keep: str = "all") -> JobOutcome:
+                progress: Callable[[int], None] | None = None, keep: str = "all",
+                stage_in: Path | None = None) -> JobOutcome:
     """Run one job; an exception becomes an error record, never a crash of the grid.
 
-    The seed files are encoded here (``store.encode_seeds``); of the trajectories the outcome
-    keeps what the viewer logs of mode ``keep`` read ("all", "final", "none"), so that no
-    more than that travels back to the process that writes."""
-    from bench import runner
+    The seed files are encoded here (``store.encode_seeds``), or with ``stage_in`` (the cell's
+    results folder, which the local pool's workers share with the parent) written there under
+    temporary names (``store.stage_seeds``); of the trajectories the outcome keeps what the
+    viewer logs of mode ``keep`` read ("all", "final", "none"), so that no more than that
+    travels back to the process that writes. A storage failure while staging (a full disk)
+    is not a job error but the run's: the parent raises it (``JobOutcome.storage``)."""
+    from bench import atomic, runner
     start = time.perf_counter()
     try:
         traj = runner.run(cell, job.seeds, progress=progress or _report)
         from bench import store
-        encoded = store.encode_seeds(traj)
+        encoded = (store.encode_seeds(traj) if stage_in is None
+                   else store.stage_seeds(Path(stage_in), traj))
+    except atomic.StorageError as err:
+        return JobOutcome(job, error=str(err), storage=(err.problem, err.fix),
+                          wall=time.perf_counter() - start)
     except Exception as err:  # noqa: BLE001 - one bad cell must not kill the grid
         tb = traceback.format_exc(limit=8)
         return JobOutcome(job, error=f"{type(err).__name__}: {err}\n{tb}",
@@ -195,13 +209,14 @@ def execute_job(cell: ResolvedCell, job: Job,
 
 
 def _isolated_job(cell: ResolvedCell, job: Job,
-                  plugins: dict[tuple[str, str], Any], keep: str = "all") -> JobOutcome:
+                  plugins: dict[tuple[str, str], Any], keep: str = "all",
+                  stage_in: str | None = None) -> JobOutcome:
     """:func:`execute_job` in a pool worker, with the plugins the parent registered in-process
     (tests, notebooks) known there too (pickled by reference)."""
     if plugins:
         from bench import registry
         registry.install(plugins)
-    return execute_job(cell, job, keep=keep)
+    return execute_job(cell, job, keep=keep, stage_in=Path(stage_in) if stage_in else None)
 
 
 # ------------------------------------------------------------------ orchestration
@@ -337,6 +352,8 @@ def _run_locked(grid: Grid, out: Path, cells: list[ResolvedCell], missing: dict[
         cell = cells[outcome.job.cell]
         folder = store.cell_dir(out, cell)
         walls[outcome.job.cell] = walls.get(outcome.job.cell, 0.0) + outcome.wall
+        if outcome.storage is not None:
+            raise atomic.StorageError(*outcome.storage)
         if outcome.error is not None:
             summary.errors.setdefault(cell.key, []).append(
                 {"seeds": list(outcome.job.seeds), "error": outcome.error})
@@ -365,10 +382,14 @@ def _run_locked(grid: Grid, out: Path, cells: list[ResolvedCell], missing: dict[
                      keep=_kept(log_options))
         else:
             summary.retried = _run_local(cells, jobs, workers, bar, finish,
-                                         _kept(log_options))
+                                         _kept(log_options),
+                                         [store.cell_dir(out, c) for c in cells])
     finally:
         bar.close()
         job_logs.close()
+        # seed files a worker staged but did not hand over (it died, or the run stopped):
+        # every worker is gone by now, and the lock keeps other writers out
+        atomic.remove_stale(store.grid_dir(out, grid.name))
     summary.wall = time.perf_counter() - start
     for i, records in job_logs.errors.items():
         summary.log_errors[cells[i].key] = records
@@ -386,11 +407,14 @@ def _kept(options: logs.Options) -> str:
 
 
 def _run_local(cells: list[ResolvedCell], jobs: list[Job], workers: int, bar: Progress,
-               finish: Callable[[JobOutcome], None], keep: str = "all") -> int:
-    """Run ``jobs`` on a :class:`bench.pool.Pool`; returns how many were retried."""
+               finish: Callable[[JobOutcome], None], keep: str = "all",
+               folders: list[Path] | None = None) -> int:
+    """Run ``jobs`` on a :class:`bench.pool.Pool`; returns how many were retried. With
+    ``folders`` (each cell's results folder) the workers stage the seed files there."""
     from bench import pool, registry
     plugins = registry.in_process()
-    calls = [(_isolated_job, (cells[j.cell], j, plugins, keep)) for j in jobs]
+    calls = [(_isolated_job, (cells[j.cell], j, plugins, keep,
+                              str(folders[j.cell]) if folders else None)) for j in jobs]
 
     def where(i: int) -> str:
         j = jobs[i]

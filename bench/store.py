@@ -321,9 +321,37 @@ def encode_seeds(traj: Trajectories) -> EncodedSeeds:
         for row, seed in enumerate(traj.seeds)))
 
 
-def write_encoded(folder: Path, encoded: EncodedSeeds) -> list[int]:
-    """Write each seed's files, then record them in the manifest (the commit point of the
-    seeds); returns the seeds written."""
+@dataclass(frozen=True)
+class StagedSeeds:
+    """A job's seed files written under temporary names in the cell's folder
+    (``stage_seeds``, by the worker that ran the job, without fsync), ready for
+    ``write_encoded``, which fsyncs and renames them: in a local pool the files need not travel
+    through a pipe to the parent (the navigation grid's step records are about 8 MB per
+    seed). Until renamed they are stray temporary files, deleted by the next run."""
+
+    info: dict[str, Any]
+    files: tuple[tuple[int, tuple[str, str, int], tuple[str, str, int]], ...]
+    """(seed, step records, trial records) per seed in the job's order, each file as
+    (temporary path, sha256, bytes)."""
+
+
+def stage_seeds(folder: Path, traj: Trajectories) -> StagedSeeds:
+    """:func:`encode_seeds`, each file written to a temporary name beside its final one."""
+    files = []
+    for row, seed in enumerate(traj.seeds):
+        steps, trials = seed_paths(folder, int(seed))
+        staged = []
+        for path, table in ((steps, _step_table(traj, row)), (trials, _trial_table(traj, row))):
+            data = _parquet_bytes(table)
+            tmp = atomic.stage(path, lambda t, data=data: t.write_bytes(data), sync=False)
+            staged.append((str(tmp), sha256_bytes(data), len(data)))
+        files.append((int(seed), staged[0], staged[1]))
+    return StagedSeeds(dict(traj.info), tuple(files))
+
+
+def write_encoded(folder: Path, encoded: EncodedSeeds | StagedSeeds) -> list[int]:
+    """Write each seed's files (or rename staged ones into place), then record them in the
+    manifest (the commit point of the seeds); returns the seeds written."""
     written = []
     info_path = folder / "trajectory_info.json"
     if not info_path.exists():
@@ -331,9 +359,15 @@ def write_encoded(folder: Path, encoded: EncodedSeeds) -> list[int]:
     entries: dict[Path, tuple[str, int]] = {}
     for seed, step_file, trial_file in encoded.files:
         steps, trials = seed_paths(folder, seed)
-        for path, (data, digest) in ((steps, step_file), (trials, trial_file)):
-            atomic.write_bytes(path, data)
-            entries[path] = (digest, len(data))
+        for path, file in ((steps, step_file), (trials, trial_file)):
+            if isinstance(encoded, StagedSeeds):
+                tmp, digest, size = file
+                atomic.commit(Path(tmp), path)
+            else:
+                data, digest = file
+                atomic.write_bytes(path, data)
+                size = len(data)
+            entries[path] = (digest, size)
         written.append(seed)
     record_files(folder, entries)
     return written

@@ -55,6 +55,7 @@ def test_killed_worker_is_retried_and_the_grid_completes(cli, tmp_path, referenc
     assert "attempt 2 of 3" in warnings[0]
     # the numbers of the slowed fixed feedback are the fixed feedback's: compare by cell
     assert parquet_by_label(out, "slow") == parquet_by_label(reference, "engel2014")
+    assert_complete(out)   # and nothing the killed worker staged is left under a temporary name
     assert_complete(out)
 
 

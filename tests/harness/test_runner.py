@@ -2,14 +2,13 @@
 
 import numpy as np
 import pytest
-
-from bench import registry, runner, store
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from bench import registry, runner, store
 from bench.executor import MIN_TAIL_JOB, Job, plan, run_grid
-from bench.validate import PLAN_MAX_CHUNKS
 from bench.grid import Grid, resolve_all
+from bench.validate import PLAN_MAX_CHUNKS
 from learners.uniform import UniformRandom
 from plants.arm import Arm
 from rewards.arm import Absolute
