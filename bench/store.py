@@ -326,8 +326,8 @@ class StagedSeeds:
     """A job's seed files written under temporary names in the cell's folder
     (``stage_seeds``, by the worker that ran the job, without fsync), ready for
     ``write_encoded``, which fsyncs and renames them: in a local pool the files need not travel
-    through a pipe to the parent (the navigation grid's step records are about 8 MB per
-    seed). Until renamed they are stray temporary files, deleted by the next run."""
+    through a pipe to the parent (the navigation grid has 200,000 steps per seed). Until
+    renamed they are stray temporary files, deleted at the end of the run or by the next."""
 
     info: dict[str, Any]
     files: tuple[tuple[int, tuple[str, str, int], tuple[str, str, int]], ...]
