@@ -4,8 +4,9 @@ Results are committed by this (the parent) process as jobs finish, one seed at a
 crash loses at most the jobs that were running: the local pool's workers write each seed's
 Parquet files under temporary names in the cell's folder (``store.stage_seeds``), the parent
 fsyncs and renames them and records them in the manifest, the commit point (the Dask
-executor's workers send the encoded bytes instead, as they need not share the disk). Row i of a batch depends on its seed alone, so the
-chunking and the number of workers never change a number.
+executor's workers send the encoded bytes instead, as they need not share the disk). Row i of
+a batch depends on its seed alone, so the chunking and the number of workers never change a
+number.
 
 Order of a run (:func:`run_grid`): everything is checked before anything is written (the grid,
 every cell's plugins built for one experiment, the memory of every job: :mod:`bench.validate`;
@@ -388,8 +389,10 @@ def _run_locked(grid: Grid, out: Path, cells: list[ResolvedCell], missing: dict[
         bar.close()
         job_logs.close()
         # seed files a worker staged but did not hand over (it died, or the run stopped):
-        # every worker is gone by now, and the lock keeps other writers out
-        atomic.remove_stale(store.grid_dir(out, grid.name))
+        # every worker is gone by now, and the lock keeps other writers out; a failure here
+        # must not hide the run's own error (the next run deletes them too)
+        with contextlib.suppress(OSError):
+            atomic.remove_stale(store.grid_dir(out, grid.name))
     summary.wall = time.perf_counter() - start
     for i, records in job_logs.errors.items():
         summary.log_errors[cells[i].key] = records
