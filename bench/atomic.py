@@ -61,17 +61,7 @@ def write_with(path: Path, writer: Callable[[Path], None],
                check: Callable[[Path], None] | None = None) -> None:
     """Call ``writer(tmp)`` on a temporary name beside ``path``, ``check(tmp)`` if given (it
     raises on an incomplete file), and rename it into place."""
-    tmp_path = stage(path, writer, sync=True)
-    try:
-        if check is not None:
-            check(tmp_path)
-        os.replace(tmp_path, path)
-    except BaseException as err:
-        _discard(tmp_path)
-        failure = storage_error(err, path) if isinstance(err, Exception) else None
-        if failure is not None:
-            raise failure from None
-        raise
+    commit(stage(path, writer, sync=True), path, check=check, sync=False)
 
 
 def stage(path: Path, writer: Callable[[Path], None], sync: bool = True) -> Path:
@@ -93,24 +83,32 @@ def stage(path: Path, writer: Callable[[Path], None], sync: bool = True) -> Path
     except BaseException as err:
         if tmp_path is not None:
             _discard(tmp_path)
-        failure = storage_error(err, path) if isinstance(err, Exception) else None
-        if failure is not None:
-            raise failure from None
+        _raise_as_storage_error(err, path)
         raise
 
 
-def commit(tmp_path: Path, path: Path) -> None:
+def commit(tmp_path: Path, path: Path, check: Callable[[Path], None] | None = None,
+           sync: bool = True) -> None:
     """Fsync ``tmp_path`` (written by :func:`stage`, maybe in another process, maybe without
-    its fsync) and rename it to ``path``."""
+    its fsync) unless ``sync`` is off, ``check(tmp_path)`` if given, and rename it to
+    ``path``; on any failure the temporary file is removed."""
     try:
-        _fsync(tmp_path)
+        if sync:
+            _fsync(tmp_path)
+        if check is not None:
+            check(tmp_path)
         os.replace(tmp_path, path)
     except BaseException as err:
         _discard(tmp_path)
-        failure = storage_error(err, path) if isinstance(err, Exception) else None
-        if failure is not None:
-            raise failure from None
+        _raise_as_storage_error(err, path)
         raise
+
+
+def _raise_as_storage_error(err: BaseException, path: Path) -> None:
+    """Raise ``err`` as a one-line :class:`StorageError` if it is a storage failure."""
+    failure = storage_error(err, path) if isinstance(err, Exception) else None
+    if failure is not None:
+        raise failure from None
 
 
 def _fsync(path: Path) -> None:
