@@ -170,6 +170,8 @@ _progress_queue: Any = None
 def _init_worker(queue: Any) -> None:
     global _progress_queue
     _progress_queue = queue
+    # what every job needs, imported while the parent still resolves the grid (``prestart``)
+    from bench import runner, store  # noqa: F401
 
 
 def _report(steps: int) -> None:
@@ -283,6 +285,27 @@ def run_grid(grid: Grid, out: Path, workers: int | None = None, force: bool = Fa
     log_options = logs.Options(log, rerun, mcap)
     workers = workers or os.cpu_count() or 1
     limit = validate.memory_limit(memory_limit)
+    workers_ready = _prestarted(workers) if executor == "local" else None
+    try:
+        return _run_grid(grid, out, workers, force, progress, log_options, executor, scheduler,
+                         wait, limit, workers_ready)
+    finally:
+        if workers_ready is not None:
+            workers_ready.close(graceful=False)   # whatever the run did not use (or an error)
+
+
+def _prestarted(workers: int) -> Any:
+    """The local pool, its workers started now: their start-up (about a second of imports)
+    overlaps the grid's resolution (plugins, code fingerprints) and the checks."""
+    from bench import pool
+    ready = pool.Pool(workers, initializer=_init_worker, env={v: "1" for v in THREAD_VARS})
+    ready.prestart(os.cpu_count() or 1)   # more (``--workers`` above the cores) start on demand
+    return ready
+
+
+def _run_grid(grid: Grid, out: Path, workers: int, force: bool, progress: str,
+              log_options: logs.Options, executor: str, scheduler: str | None, wait: float,
+              limit: tuple[int, str], workers_ready: Any) -> RunSummary:
     cells = resolve_all(grid)
     probes = validate.check_plugins(cells)
     validate.check_memory_early(cells, probes, grid.experiments, limit)
@@ -298,7 +321,7 @@ def run_grid(grid: Grid, out: Path, workers: int | None = None, force: bool = Fa
         # under the lock: seeds that another writer stored meanwhile are not computed again
         cells, missing, skipped = prepare(grid, out, force, cells)
         return _run_locked(grid, out, cells, missing, skipped, workers, progress, log_options,
-                           executor, scheduler)
+                           executor, scheduler, workers_ready)
 
 
 def _needs_writing(grid: Grid, out: Path, cells: list[ResolvedCell],
@@ -326,7 +349,7 @@ def _needs_writing(grid: Grid, out: Path, cells: list[ResolvedCell],
 
 def _run_locked(grid: Grid, out: Path, cells: list[ResolvedCell], missing: dict[int, list[int]],
                 skipped: dict[str, int], workers: int, progress: str, log_options: logs.Options,
-                executor: str, scheduler: str | None) -> RunSummary:
+                executor: str, scheduler: str | None, workers_ready: Any = None) -> RunSummary:
     from bench import repair, store
     summary = RunSummary(grid=grid.name, out=out, cells=cells, skipped=skipped)
     atomic.remove_stale(store.grid_dir(out, grid.name))
@@ -384,7 +407,7 @@ def _run_locked(grid: Grid, out: Path, cells: list[ResolvedCell], missing: dict[
         else:
             summary.retried = _run_local(cells, jobs, workers, bar, finish,
                                          _kept(log_options),
-                                         [store.cell_dir(out, c) for c in cells])
+                                         [store.cell_dir(out, c) for c in cells], workers_ready)
     finally:
         bar.close()
         job_logs.close()
@@ -411,9 +434,10 @@ def _kept(options: logs.Options) -> str:
 
 def _run_local(cells: list[ResolvedCell], jobs: list[Job], workers: int, bar: Progress,
                finish: Callable[[JobOutcome], None], keep: str = "all",
-               folders: list[Path] | None = None) -> int:
-    """Run ``jobs`` on a :class:`bench.pool.Pool`; returns how many were retried. With
-    ``folders`` (each cell's results folder) the workers stage the seed files there."""
+               folders: list[Path] | None = None, workers_ready: Any = None) -> int:
+    """Run ``jobs`` on a :class:`bench.pool.Pool` (``workers_ready``: one already started by
+    ``_prestarted``); returns how many were retried. With ``folders`` (each cell's results
+    folder) the workers stage the seed files there."""
     from bench import pool, registry
     plugins = registry.in_process()
     calls = [(_isolated_job, (cells[j.cell], j, plugins, keep,
@@ -430,8 +454,8 @@ def _run_local(cells: list[ResolvedCell], jobs: list[Job], workers: int, bar: Pr
     def on_error(i: int, text: str) -> None:
         finish(JobOutcome(jobs[i], error=f"worker failed: {text}"))
 
-    runner = pool.Pool(min(workers, len(jobs)), initializer=_init_worker,
-                       env={v: "1" for v in THREAD_VARS})
+    runner = workers_ready or pool.Pool(min(workers, len(jobs)), initializer=_init_worker,
+                                        env={v: "1" for v in THREAD_VARS})
     report = runner.run(calls, on_done=lambda i, outcome: finish(outcome), on_error=on_error,
                         on_progress=bar.advance, on_retry=on_retry)
     return len(report.retried)

@@ -16,7 +16,7 @@ Ctrl-C reaches the whole process group, and the parent alone decides what to do 
 worker prints a traceback.
 
 Worker start-up (spawn: a fresh interpreter) costs about a second; it is paid once per worker
-and per replacement, not per job.
+and per replacement, not per job, and ``prestart`` lets it overlap the caller's own work.
 """
 
 from __future__ import annotations
@@ -95,8 +95,8 @@ def _worker_main(conn: connection.Connection, parent_pid: int,
             msg = conn.recv()
         except (EOFError, OSError):   # the parent is gone or closed our pipe: stop
             return
-        if msg is None:
-            return
+        if msg is None:  # told to stop, between jobs: nothing of ours is left to write
+            _exit_now()
         index, fn, args = msg
         try:
             result = fn(*args)
@@ -109,6 +109,16 @@ def _worker_main(conn: connection.Connection, parent_pid: int,
             conn.send(reply)
         except (EOFError, OSError):
             return
+
+
+def _exit_now() -> None:
+    """Exit at once (output flushed): a normal interpreter exit of a worker that loaded the
+    compiled kernels spends a few tenths of a second tearing down numba and LLVM, which the
+    parent's ``close`` would wait for at the end of every run."""
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(0)
 
 
 def describe_exit(code: int | None) -> str:
@@ -163,6 +173,12 @@ class Pool:
         self.workers: list[_Worker] = []
 
     # ------------------------------------------------------------ workers
+
+    def prestart(self, count: int | None = None) -> None:
+        """Start ``count`` (default: the pool size) idle workers now, so that their start-up
+        (a fresh interpreter, imports) overlaps whatever the caller does before ``run``."""
+        while len(self.workers) < min(self.size, self.size if count is None else count):
+            self._start()
 
     def _start(self) -> _Worker:
         parent, child = self.ctx.Pipe(duplex=True)
