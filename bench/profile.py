@@ -20,6 +20,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -184,7 +185,32 @@ def writing(seeds: int = 5) -> dict[str, float]:
             c0 = time.process_time()
             job_logs.write(0, traj)
             out[f"logs_{mode}_per_job"] = time.process_time() - c0
+            job_logs.close()
+            out[f"logs_{mode}_rrd_process"] = _recording_cpu(Path(tmp), cell, traj, mode)
     return out
+
+
+def _recording_cpu(folder: Path, cell: Any, traj: Any, mode: str) -> float:
+    """CPU seconds of what the Rerun writer process (``bench.logs.isolated``) does for a job:
+    write and check its recording. Measured here, in this process (``process_time`` counts the
+    SDK's threads too), the second of two writes: the SDK's import and start-up are paid once
+    per run, not per job."""
+    from bench import meta, store
+    from bench.config import canonical_json
+    from bench.logs import JobContext, isolated, rerun_log
+    seeds = [int(s) for s in traj.seeds]
+    ctx = JobContext(grid=cell.grid, key=cell.key, label=cell.label,
+                     cell_json=canonical_json(store.cell_record(cell)), first=seeds[0],
+                     last=seeds[-1], mode=mode, versions=meta.versions())
+    cpu = 0.0
+    for name in ("warm-up.rrd", "timed.rrd"):
+        path = folder / name
+        c0 = time.process_time()
+        rerun_log.write(path, traj, ctx)
+        isolated.check_rrd(path)
+        cpu = time.process_time() - c0
+        path.unlink()
+    return cpu
 
 
 def main(batch: int = 50) -> None:
@@ -223,6 +249,9 @@ def main(batch: int = 50) -> None:
           f"{w['logs_final_per_job']:9.3f}")
     print(f"  {'viewer logs of a 5-seed job, --log all (CPU)':60s} "
           f"{w['logs_all_per_job']:9.3f}")
+    for mode in ("final", "all"):
+        print(f"  {f'  and its recording in the Rerun writer process, --log {mode}':60s} "
+              f"{w[f'logs_{mode}_rrd_process']:9.3f}")
     seed_compute = 20000 / fused["median"]
     print(f"\n  one seed's compute (200 trials x 100 steps, compiled loop): "
           f"{seed_compute:.2f} s CPU")
