@@ -195,13 +195,9 @@ def _recording_cpu(folder: Path, cell: Any, traj: Any, mode: str) -> float:
     write and check its recording. Measured here, in this process (``process_time`` counts the
     SDK's threads too), the second of two writes: the SDK's import and start-up are paid once
     per run, not per job."""
-    from bench import meta, store
-    from bench.config import canonical_json
+    from bench import meta
     from bench.logs import JobContext, isolated, rerun_log
-    seeds = [int(s) for s in traj.seeds]
-    ctx = JobContext(grid=cell.grid, key=cell.key, label=cell.label,
-                     cell_json=canonical_json(store.cell_record(cell)), first=seeds[0],
-                     last=seeds[-1], mode=mode, versions=meta.versions())
+    ctx = JobContext.of(cell, int(traj.seeds[0]), int(traj.seeds[-1]), mode, meta.versions())
     cpu = 0.0
     for name in ("warm-up.rrd", "timed.rrd"):
         path = folder / name

@@ -119,6 +119,16 @@ class JobContext:
     mode: str
     versions: dict[str, str]
 
+    @classmethod
+    def of(cls, cell: ResolvedCell, first: int, last: int, mode: str,
+           versions: dict[str, str]) -> JobContext:
+        """The context of the seeds ``first`` … ``last`` of ``cell``."""
+        from bench import store
+        from bench.config import canonical_json
+        return cls(grid=cell.grid, key=cell.key, label=cell.label,
+                   cell_json=canonical_json(store.cell_record(cell)), first=first, last=last,
+                   mode=mode, versions=versions)
+
 
 def log_dir(folder: Path) -> Path:
     return Path(folder) / "logs"
@@ -234,7 +244,6 @@ def write_files(folder: Path, cell: ResolvedCell, traj: Trajectories, fmt: str, 
     """Write ``traj``'s seeds as one file per run of consecutive seeds; returns the paths.
     ``write(tmp, traj, ctx)`` replaces the format's writer (the Rerun child process)."""
     from bench import atomic, store
-    from bench.config import canonical_json
     write = write or _writer(fmt)
     check = check_mcap if fmt == "mcap" else _check_rrd_cheap
     position = {int(s): i for i, s in enumerate(traj.seeds)}
@@ -242,9 +251,7 @@ def write_files(folder: Path, cell: ResolvedCell, traj: Trajectories, fmt: str, 
     for run in runs(traj.seeds):
         part = traj if len(run) == len(traj.seeds) and [int(s) for s in traj.seeds] == run \
             else traj.select([position[s] for s in run])
-        ctx = JobContext(grid=cell.grid, key=cell.key, label=cell.label,
-                         cell_json=canonical_json(store.cell_record(cell)), first=run[0],
-                         last=run[-1], mode=mode, versions=versions)
+        ctx = JobContext.of(cell, run[0], run[-1], mode, versions)
         path = log_dir(folder) / file_name(run[0], run[-1], fmt)
         atomic.write_with(path, lambda tmp, part=part, ctx=ctx: write(tmp, part, ctx),
                           check=check)
