@@ -28,6 +28,7 @@ names rows and chunks with time-based ids (TUIDs) and gives the blueprint store 
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import os
 import re
@@ -211,6 +212,28 @@ class _ArrowBatch:
         return self._array
 
 
+@functools.cache
+def _descriptor(archetype: str, field: str) -> Any:
+    """The SDK's own descriptor of one archetype field's column (from a one-row probe)."""
+    import rerun as rr
+    probe = {"Scalars": {"scalars": [0.0]}, "SeriesLines": {"names": ["probe"]}}
+    (column,) = getattr(rr, archetype).columns(**{field: probe[archetype][field]})
+    return column.component_descriptor()
+
+
+def _column(archetype: str, field: str, values: Any) -> Any:
+    """One value per row of ``archetype``'s ``field``, from an Arrow-convertible array.
+
+    ``rr.Scalars.columns(scalars=...)`` spends about 0.75 ms per call in attrs converters
+    and validation before the same Arrow array results, for each of the hundreds of series
+    of a job; the column is built here from the component's descriptor and its Arrow values
+    (``list<double>`` / ``list<string>``, as the test reads back)."""
+    import pyarrow as pa
+    from rerun._baseclasses import DescribedComponentBatch
+    return DescribedComponentBatch(_ArrowBatch(pa.array(values)),
+                                   _descriptor(archetype, field)).partition()
+
+
 def _strips_column(strips: np.ndarray) -> Any:
     """The ``LineStrips2D:strips`` column of N two-point strips (N, 2, 2), one strip per row.
 
@@ -321,9 +344,11 @@ def write(path: Path, traj: Trajectories, ctx: JobContext) -> None:
         def series(entity: str, values: np.ndarray, indexes: list[Any], label: str) -> None:
             """``values``: (trials, steps) per step, (trials,) per trial."""
             # the legend name: a static column (no index), sent directly like the data
-            rec.send_columns(entity, indexes=[], columns=rr.SeriesLines.columns(names=[label]))
-            flat = np.ascontiguousarray(values.T).reshape(-1)
-            rec.send_columns(entity, indexes=indexes, columns=rr.Scalars.columns(scalars=flat))
+            rec.send_columns(entity, indexes=[], columns=[_column("SeriesLines", "names",
+                                                                  [label])])
+            flat = np.ascontiguousarray(values.T, dtype=np.float64).reshape(-1)
+            rec.send_columns(entity, indexes=indexes,
+                             columns=[_column("Scalars", "scalars", flat)])
 
         for b, seed in enumerate(seeds):
             e = exp_path(seed)
