@@ -179,13 +179,18 @@ def writing(seeds: int = 5) -> dict[str, float]:
         store.write_seeds(folder, traj)
         out["parquet_per_seed"] = (time.process_time() - c0) / seeds
         for mode in ("final", "all"):
-            job_logs = logs.GridLogs(Path(tmp), [cell], {0: list(range(seeds))},
-                                     logs.Options(mode, True, True))
-            job_logs.prepare()
-            c0 = time.process_time()
-            job_logs.write(0, traj)
-            out[f"logs_{mode}_per_job"] = time.process_time() - c0
-            job_logs.close()
+            # a warm-up write (first-use imports and encoder checks are paid once per run,
+            # not per job), then the best of two
+            cpu = []
+            for _ in range(3):
+                job_logs = logs.GridLogs(Path(tmp), [cell], {0: list(range(seeds))},
+                                         logs.Options(mode, True, True))
+                job_logs.prepare()
+                c0 = time.process_time()
+                job_logs.write(0, traj)
+                cpu.append(time.process_time() - c0)
+                job_logs.close()
+            out[f"logs_{mode}_per_job"] = min(cpu[1:])
             out[f"logs_{mode}_rrd_process"] = _recording_cpu(Path(tmp), cell, traj, mode)
     return out
 
@@ -193,20 +198,20 @@ def writing(seeds: int = 5) -> dict[str, float]:
 def _recording_cpu(folder: Path, cell: Any, traj: Any, mode: str) -> float:
     """CPU seconds of what the Rerun writer process (``bench.logs.isolated``) does for a job:
     write and check its recording. Measured here, in this process (``process_time`` counts the
-    SDK's threads too), the second of two writes: the SDK's import and start-up are paid once
-    per run, not per job."""
+    SDK's threads too), the best of the second and third writes: the SDK's import and start-up
+    are paid once per run, not per job."""
     from bench import meta
     from bench.logs import JobContext, isolated, rerun_log
     ctx = JobContext.of(cell, int(traj.seeds[0]), int(traj.seeds[-1]), mode, meta.versions())
-    cpu = 0.0
-    for name in ("warm-up.rrd", "timed.rrd"):
+    cpu = []
+    for name in ("warm-up.rrd", "timed.rrd", "timed-again.rrd"):
         path = folder / name
         c0 = time.process_time()
         rerun_log.write(path, traj, ctx)
         isolated.check_rrd(path)
-        cpu = time.process_time() - c0
+        cpu.append(time.process_time() - c0)
         path.unlink()
-    return cpu
+    return min(cpu[1:])
 
 
 def main(batch: int = 50) -> None:
