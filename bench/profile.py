@@ -180,7 +180,7 @@ def writing(seeds: int = 5) -> dict[str, float]:
         out["parquet_per_seed"] = (time.process_time() - c0) / seeds
         for mode in ("final", "all"):
             # a warm-up write (first-use imports and encoder checks are paid once per run,
-            # not per job), then the best of two
+            # not per job), then the best of two; a job's logs are prepared untimed
             cpu = []
             for _ in range(3):
                 job_logs = logs.GridLogs(Path(tmp), [cell], {0: list(range(seeds))},
@@ -203,15 +203,15 @@ def _recording_cpu(folder: Path, cell: Any, traj: Any, mode: str) -> float:
     from bench import meta
     from bench.logs import JobContext, isolated, rerun_log
     ctx = JobContext.of(cell, int(traj.seeds[0]), int(traj.seeds[-1]), mode, meta.versions())
-    cpu = []
-    for name in ("warm-up.rrd", "timed.rrd", "timed-again.rrd"):
-        path = folder / name
-        c0 = time.process_time()
+    path = folder / "timed.rrd"
+
+    def write_and_check() -> None:
         rerun_log.write(path, traj, ctx)
         isolated.check_rrd(path)
-        cpu.append(time.process_time() - c0)
-        path.unlink()
-    return min(cpu[1:])
+
+    cpu = _best(write_and_check, repeat=2)
+    path.unlink()
+    return cpu
 
 
 def main(batch: int = 50) -> None:

@@ -216,7 +216,8 @@ class _ArrowBatch:
 def _descriptor(archetype: str, field: str) -> Any:
     """The SDK's own descriptor of one archetype field's column (from a one-row probe)."""
     import rerun as rr
-    probe = {"Scalars": {"scalars": [0.0]}, "SeriesLines": {"names": ["probe"]}}
+    probe = {"Scalars": {"scalars": [0.0]}, "SeriesLines": {"names": ["probe"]},
+             "LineStrips2D": {"strips": [np.zeros((2, 2))]}}
     (column,) = getattr(rr, archetype).columns(**{field: probe[archetype][field]})
     return column.component_descriptor()
 
@@ -243,8 +244,7 @@ def _strips_column(strips: np.ndarray) -> Any:
     import pyarrow as pa
     import rerun as rr
     from rerun._baseclasses import DescribedComponentBatch
-    probe = rr.LineStrips2D.columns(strips=[np.zeros((2, 2))])
-    (desc,) = [c.component_descriptor() for c in probe]
+    desc = _descriptor("LineStrips2D", "strips")
     typ = rr.components.LineStrip2DBatch([np.zeros((2, 2))]).as_arrow_array().type
     n = len(strips)
     points = pa.FixedSizeListArray.from_arrays(
