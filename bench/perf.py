@@ -99,45 +99,50 @@ def measure(name: str, batch: int, trials: int, steps: int = 100) -> dict[str, f
             "worst": float(np.min(per_trial))}
 
 
-def _outputs(plant, trials, B: int, T: int, S: int):
-    """Fresh ``kernels.Outputs`` for T exploring trials of the arm (episodic)."""
-    from bench import kernels
+def compiled(name: str, batch: int):
+    """(plant, reward, learner, kernels): ``build`` and the three plugins' row kernels (the
+    compiled loop's, ``bench.compiled``)."""
+    plant, reward, learner = build(name, batch)
+    found = (plant.kernel(), reward.kernel(), learner.kernel())
+    if any(k is None for k in found):
+        raise SystemExit(f"{name}: no compiled trial loop")
+    return plant, reward, learner, found
+
+
+def run_compiled(plant, found, batch: int, trials: int, steps: int) -> dict[str, np.ndarray]:
+    """``trials`` exploring trials of the arm (episodic) through the compiled loop, every row;
+    the arrays it wrote."""
+    from bench import compiled as loop
+    pk, rk, lk = found
+    B, T, S = batch, trials, steps
     x0 = np.stack([plant.initial_state(generators(0, range(B), Role.PLANT_INIT))
                    for _ in range(T)], axis=1)
     n, m = plant.state_spec.size, plant.action_spec.size
-    return kernels.Outputs(
-        x0=x0, explore=np.ones(T, dtype=bool), continuing=False,
-        states=np.full((B, T, S + 1, n), np.nan), actions=np.full((B, T, S, m), np.nan),
-        rewards=np.full((B, T, S), np.nan),
-        components=np.full((len(trials.component_names), B, T, S), np.nan),
-        events=np.full((0, B, T, S), np.nan),
-        diagnostics=np.full((len(trials.diagnostic_names), B, T), np.nan),
-        diverged_trial=np.full(B, -1, dtype=np.int64))
-
-
-def compiled(name: str, batch: int):
-    """(plant, reward, learner, trials): ``build`` and the learner's compiled trial loop."""
-    plant, reward, learner = build(name, batch)
-    trials = learner.compiled_trials(plant.compiled_kernel(), reward.compiled_kernel())
-    if trials is None:
-        raise SystemExit(f"{name}: no compiled trial loop")
-    return plant, reward, learner, trials
+    out = {"states": np.full((B, T, S + 1, n), np.nan), "actions": np.full((B, T, S, m), np.nan),
+           "rewards": np.full((B, T, S), np.nan),
+           "components": np.full((len(rk.components), B, T, S), np.nan),
+           "events": np.full((0, B, T, S), np.nan),
+           "diagnostics": np.full((len(lk.diagnostics), B, T), np.nan),
+           "diverged": np.full(B, -1, dtype=np.int64)}
+    loop.run(pk, rk, lk, x0, np.ones(T, dtype=bool), False, plant.action_spec.low_array,
+             plant.action_spec.high_array, out["states"], out["actions"], out["rewards"],
+             out["components"], out["events"], out["diagnostics"], out["diverged"])
+    return out
 
 
 def measure_compiled(name: str, batch: int, trials: int, steps: int = 100) -> dict[str, float]:
     """``measure`` for the compiled trial loop: fill the memories, then time ``trials``
     trials one by one (CPU time of this process; the rows of a trial one after another)."""
-    plant, _, learner, loop = compiled(name, batch)
+    plant, _, learner, found = compiled(name, batch)
     warm = 0
     while (learner.actor.fill.min() < learner.actor.spec.capacity
            or learner.critic.fill.min() < learner.critic.spec.capacity):
-        loop.run(_outputs(plant, loop, batch, 1, steps), None)
+        run_compiled(plant, found, batch, 1, steps)
         warm += 1
     per_trial = []
     for _ in range(trials):
-        out = _outputs(plant, loop, batch, 1, steps)
         c0 = time.process_time()
-        loop.run(out, None)
+        run_compiled(plant, found, batch, 1, steps)
         per_trial.append(batch * steps / (time.process_time() - c0))
     return {"warmup_trials": warm, "experiment_steps": batch * trials * steps,
             "median": float(np.median(per_trial)), "best": float(np.max(per_trial)),
@@ -148,11 +153,11 @@ _LOAD_SCRIPT = """
 import time
 w0, c0 = time.perf_counter(), time.process_time()
 import numpy as np
-from bench.perf import compiled, _outputs
+from bench.perf import compiled, run_compiled
 w1, c1 = time.perf_counter(), time.process_time()
 for name in ("mlac", "sac"):
-    plant, _, _, loop = compiled(name, 1)
-    loop.run(_outputs(plant, loop, 1, 1, 2), None)
+    plant, _, _, found = compiled(name, 1)
+    run_compiled(plant, found, 1, 1, 2)
 w2, c2 = time.perf_counter(), time.process_time()
 print(w1 - w0, c1 - c0, w2 - w1, c2 - c1)
 """

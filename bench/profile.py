@@ -26,7 +26,7 @@ import numpy as np
 from numba import njit
 
 from learners.llr import _new_scratch, _query_row, _update_row
-from plants.arm import _rk4_row
+from plants.arm import _step_row
 from rewards.arm import _setpoint_row
 
 
@@ -71,19 +71,19 @@ def _query_updates(XT, ix, Y, S, Tr, n, last, pts, ys, W, wrap, robust, misfit, 
 
 
 @njit  # not cached: a cached copy would keep stale copies of the kernels it calls
-def _plant_reward(xs, us, pp, rparams, rflags, reps):  # pragma: no cover - jit
+def _plant_reward(xs, us, ps, rs, reps):  # pragma: no cover - jit
     xn = np.zeros(2)
     parts = np.zeros(3)
+    ev = np.zeros(0)
     s = 0.0
     for _ in range(reps):
         for i in range(xs.shape[0]):
-            xn[0], xn[1] = _rk4_row(xs[i, 0], xs[i, 1], us[i, 0], pp[0], pp[1], pp[2], pp[3],
-                                    pp[4], int(pp[5]))
+            _step_row(ps, 0, xs[i], us[i], xn, ev)
             s += xn[0]
     t = 0.0
     for _ in range(reps):
         for i in range(xs.shape[0]):
-            t += _setpoint_row(rparams, rflags, xs[i], us[i], xs[i], parts)
+            t += _setpoint_row(rs, 0, xs[i], us[i], xs[i], ev, parts)
     return s + t
 
 
@@ -107,16 +107,13 @@ def _llr_args(llr):
 def steady_state():
     """A warmed-up MLAC experiment (B = 1, memories full) and the states and actions of its
     last trial."""
-    from bench.perf import _outputs, compiled
-    plant, reward, learner, loop = compiled("mlac", 1)
-    out = None
+    from bench.perf import compiled, run_compiled
+    plant, reward, learner, found = compiled("mlac", 1)
     while learner.actor.fill[0] < 2000 or learner.critic.fill[0] < 2000:
-        out = _outputs(plant, loop, 1, 1, 100)
-        loop.run(out, None)
-    out = _outputs(plant, loop, 1, 1, 100)
-    loop.run(out, None)
-    xs = np.ascontiguousarray(out.states[0, 0, :100])
-    us = np.ascontiguousarray(out.actions[0, 0])
+        run_compiled(plant, found, 1, 1, 100)
+    out = run_compiled(plant, found, 1, 1, 100)
+    xs = np.ascontiguousarray(out["states"][0, 0, :100])
+    us = np.ascontiguousarray(out["actions"][0, 0])
     return plant, reward, learner, xs, us
 
 
@@ -146,8 +143,7 @@ def components(reps: int = 5) -> list[tuple[str, float]]:
         qu = _best(upd)
         rows.append((f"LLR update, {name} (query not counted)",
                      max(qu - q, 0.0) / (reps * n_pts) * 1e6))
-    pk, rk = plant.compiled_kernel(), reward.compiled_kernel()
-    both = _best(_plant_reward, xs, us, pk.params, rk.params, rk.flags, reps)
+    both = _best(_plant_reward, xs, us, plant.kernel().state, reward.kernel().state, reps)
     rows.append(("arm plant RK4 sample + quadratic reward", both / (reps * n_pts) * 1e6))
     return rows
 

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from bench import kernels
+from bench import compiled, kernels
 from bench.errors import ContractError
 from bench.grid import ResolvedCell, build_plugins
 from bench.seeding import Role, generators
@@ -136,8 +136,9 @@ def run(cell: ResolvedCell, seeds: Sequence[int],
         fused: bool | None = None) -> Trajectories:
     """Run ``cell`` for ``seeds`` (one batch) and return their trajectories.
 
-    When the plant, reward and learner provide compiled kernels (``bench.kernels``) the rows
-    run through a compiled trial loop, one row at a time, with the same results bit for bit;
+    When the plant, reward and learner provide row kernels (``bench.kernels``) the rows run
+    through the compiled trial loop (``bench.compiled``), one row at a time, which calls the
+    same kernels as the plugins' batched methods: the same results bit for bit.
     ``fused=False`` forces the Python loop (None: on unless ``REWARDLAB_FUSED=0``)."""
     classes, configs = build_plugins(cell.document)
     seeds = np.asarray(seeds, dtype=np.int64)
@@ -173,15 +174,15 @@ def run(cell: ResolvedCell, seeds: Sequence[int],
     discounts = gamma ** np.arange(S)
     x = safe = None
 
-    trials = kernels.find(plant, reward, learner) if kernels.enabled(fused) else None
-    if fused and trials is None:
+    found = _kernels(plant, reward, learner) if kernels.enabled(fused) else None
+    if fused and found is None:
         raise ContractError("no compiled trial loop for this plant, reward and learner",
                             "run with fused=None or False")
-    if trials is not None:
-        components, diag_sums = _run_compiled(trials, cell, plant, plant_rngs, sspec, B, T, S,
-                                              states, actions, rewards, events,
+    if found is not None:
+        components, diag_sums = _run_compiled(found, cell, plant, plant_rngs, sspec, aspec, B,
+                                              T, S, states, actions, rewards, events,
                                               diverged_trial, progress)
-    for t in range(T if trials is None else 0):
+    for t in range(T if found is None else 0):
         explore = not (cell.greedy_final and t == T - 1)
         if t == 0 or not cell.continuing:
             x = sspec.validate(plant.initial_state(plant_rngs), B, "plant.initial_state")
@@ -260,25 +261,41 @@ def run(cell: ResolvedCell, seeds: Sequence[int],
                         events=events)
 
 
-def _run_compiled(trials: kernels.Trials, cell: ResolvedCell, plant: Any, plant_rngs: list,
-                  sspec: Any, B: int, T: int, S: int, states: np.ndarray, actions: np.ndarray,
+def _kernels(plant: Any, reward: Any, learner: Any
+             ) -> tuple[kernels.PlantKernel, kernels.RewardKernel, kernels.LearnerKernel] | None:
+    """The three plugins' row kernels (``bench.kernels``), or None if one has none."""
+    found = []
+    for plugin in (plant, reward, learner):
+        kernel = getattr(plugin, "kernel", None)
+        k = kernel() if callable(kernel) else None
+        if k is None:
+            return None
+        found.append(k)
+    pk, rk, lk = found
+    if tuple(pk.events[:len(rk.events)]) != tuple(rk.events):
+        return None
+    return pk, rk, lk
+
+
+def _run_compiled(found: tuple, cell: ResolvedCell, plant: Any, plant_rngs: list, sspec: Any,
+                  aspec: Any, B: int, T: int, S: int, states: np.ndarray, actions: np.ndarray,
                   rewards: np.ndarray, events: dict[str, np.ndarray],
                   diverged_trial: np.ndarray, progress: Callable[[int], None] | None
                   ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """The fast path: the start states drawn as the Python loop draws them (one per trial, or
-    one for a continuing schedule), then the compiled loop writes every row's arrays."""
+    """The compiled loop (``bench.compiled``): the start states drawn as the Python loop draws
+    them (one per trial, or one for a continuing schedule), then every row through every
+    trial."""
+    pk, rk, lk = found
     starts = [sspec.validate(plant.initial_state(plant_rngs), B, "plant.initial_state")
               for t in range(1 if cell.continuing else T)]
     x0 = np.ascontiguousarray(np.stack(starts, axis=1))
     explore = np.array([not (cell.greedy_final and t == T - 1) for t in range(T)])
-    comps = np.full((len(trials.component_names), B, T, S), np.nan)
-    diags = np.full((len(trials.diagnostic_names), B, T), np.nan)
-    evs = np.full((len(trials.event_names), B, T, S), np.nan)
-    trials.run(kernels.Outputs(x0=x0, explore=explore, continuing=cell.continuing,
-                               states=states, actions=actions, rewards=rewards,
-                               components=comps, events=evs, diagnostics=diags,
-                               diverged_trial=diverged_trial), progress)
-    for i, name in enumerate(trials.event_names):
+    comps = np.full((len(rk.components), B, T, S), np.nan)
+    diags = np.full((len(lk.diagnostics), B, T), np.nan)
+    evs = np.full((len(pk.events), B, T, S), np.nan)
+    compiled.run(pk, rk, lk, x0, explore, cell.continuing, aspec.low_array, aspec.high_array,
+                 states, actions, rewards, comps, evs, diags, diverged_trial, progress)
+    for i, name in enumerate(pk.events):
         events[name][...] = evs[i]
-    return ({name: comps[i] for i, name in enumerate(trials.component_names)},
-            {name: diags[i] for i, name in enumerate(trials.diagnostic_names)})
+    return ({name: comps[i] for i, name in enumerate(rk.components)},
+            {name: diags[i] for i, name in enumerate(lk.diagnostics)})

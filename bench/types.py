@@ -13,6 +13,7 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
+from bench import kernels
 from bench.errors import ContractError
 
 
@@ -194,3 +195,18 @@ class Learner(Protocol):
 def wrap_angle(a: np.ndarray) -> np.ndarray:
     """Wrap angles to (−π, π]."""
     return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+
+
+wrap_angle_kernel = kernels.inline(wrap_angle)
+"""``wrap_angle`` compiled for row kernels (numba's np.mod is numpy's remainder: the same
+bits)."""
+
+
+@kernels.inline
+def clip_kernel(v, lo, hi):  # pragma: no cover - jit
+    """numpy's clip of one float (``np.clip``): NaN stays NaN, else max(v, lo) then
+    min(·, hi)."""
+    if v != v:
+        return v
+    w = v if v > lo else lo
+    return w if w < hi else hi

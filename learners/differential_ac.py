@@ -39,15 +39,14 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
-import numba
 import numpy as np
 
 from bench import kernels
 from bench.errors import ConfigError
 from bench.types import ArraySpec, Transition
-from learners.tiles import TileCoder
+from learners.tiles import TileCoder, TileState, tile_features
 
 NOISE_BLOCK = 512
 
@@ -118,6 +117,40 @@ class DiscountedConfig(_Common):
                               f"{self.gamma}", "use differential_ac for the average reward")
 
 
+class DacState(NamedTuple):
+    """What the row kernels of ``differential_ac``/``discounted_ac`` read and write, batch
+    first: the weights, R̄, the traces, the last action's sample, mean, σ and their
+    intermediate values (``a``, ``mu``, ``sig``, ``tanh``, ``sgm``, for the actor's gradient),
+    the features of the last observation (``idx``) and of the last next observation
+    (``idx_next``/``obs_next``: the next ``act`` at that observation takes them), the rows'
+    standard normals from ``cursor`` on, ``params`` (``_ActorCritic._params`` and
+    reset_traces) and the tile coder."""
+
+    w: np.ndarray
+    theta_mu: np.ndarray
+    theta_sigma: np.ndarray
+    rbar: np.ndarray
+    z_w: np.ndarray
+    z_mu: np.ndarray
+    z_sigma: np.ndarray
+    a: np.ndarray
+    mu: np.ndarray
+    sig: np.ndarray
+    tanh: np.ndarray
+    sgm: np.ndarray
+    idx: np.ndarray
+    idx_next: np.ndarray
+    obs_next: np.ndarray
+    have_next: np.ndarray
+    noise: np.ndarray
+    cursor: np.ndarray
+    eps: np.ndarray
+    params: np.ndarray
+    center: np.ndarray
+    half: np.ndarray
+    tiles: TileState
+
+
 class _ActorCritic:
     TEST_PLANT = "unicycle"
     """The plant the contract checker drives this learner with (its observation space)."""
@@ -159,29 +192,26 @@ class _ActorCritic:
             c.alpha_w / n, c.alpha_theta / n, getattr(c, "alpha_rbar", 0.0),
             getattr(c, "gamma", 1.0), c.lambda_w, c.lambda_theta, c.sigma, c.sigma_min,
             c.sigma_max, 1.0 if self.average else 0.0, 1.0 if c.learn_sigma else 0.0,
-            1.0 if traces else 0.0], dtype=np.float64)
-        m_shape = (B, m)
-        self._a = np.zeros(m_shape)
-        self._mu = np.zeros(m_shape)
-        self._sig = np.zeros(m_shape)
-        self._tanh = np.zeros(m_shape)
-        self._sgm = np.zeros(m_shape)
-        self._obs = None        # the observation of the last act() ...
-        self._idx = None        # ... and its features
-        self._next_obs = None   # x_next of the last update() and its features
-        self._next_idx = None
+            1.0 if traces else 0.0, 1.0 if c.reset_traces else 0.0], dtype=np.float64)
+        o = state_spec.size
+        self._state = DacState(
+            self.w, self.theta_mu, self.theta_sigma, self.rbar, self.z_w, self.z_mu,
+            self.z_sigma, np.zeros((B, m)), np.zeros((B, m)), np.zeros((B, m)),
+            np.zeros((B, m)), np.zeros((B, m)),
+            np.zeros((B, n), dtype=np.int64), np.zeros((B, n), dtype=np.int64),
+            np.zeros((B, o)), np.zeros(B, dtype=np.bool_), np.zeros((B, 1, m)),
+            np.zeros(B, dtype=np.int64), np.zeros((B, m)), self._params, self._center,
+            self._half, self.coder.kernel_args())
+        self._a, self._mu, self._sig = self._state.a, self._state.mu, self._state.sig
+        self._lk = kernels.LearnerKernel(self._state, _reset_row, _dac_act_row,
+                                         _dac_update_row, self.diagnostic_names(),
+                                         self._prepare)
+        self._obs = None        # the observation of the last act()
 
     # ------------------------------------------------------------------ acting
 
     def reset_trial(self, trial: int, explore: bool) -> None:
-        if self.config.reset_traces:
-            for z in (self.z_w, self.z_mu, self.z_sigma):
-                z[...] = 0.0
-
-    def _features(self, x: np.ndarray) -> np.ndarray:
-        if x is self._next_obs and self._next_idx is not None:
-            return self._next_idx
-        return self.coder.indices(x)
+        kernels.reset_rows(self._kernel(), self.w.shape[0], trial, explore)
 
     def _draw(self) -> np.ndarray:
         m = self._a.shape[1]
@@ -216,63 +246,59 @@ class _ActorCritic:
         """The keys of ``update``'s diagnostics, in order."""
         return ("td_error", "sigma", "avg_reward") if self.average else ("td_error", "sigma")
 
-    def compiled_trials(self, plant_kernel: Any, reward_kernel: Any) -> Any:
-        """The compiled trial loop (:mod:`learners.fused_nav`) for the unicycle and a
-        navigation reward, or None (another plant or reward, or a subclass that changes
-        what is computed)."""
-        from bench import kernels
+    def _kernel(self) -> kernels.LearnerKernel:
+        return self._lk
+
+    def _prepare(self, trials: int, steps: int, explore: np.ndarray) -> kernels.LearnerKernel:
+        """The kernel for a compiled run: every exploring step's noise drawn now
+        (``take_noise``: the same numbers as step by step)."""
+        state = self._state._replace(noise=self.take_noise(int(np.sum(explore)) * steps),
+                                     cursor=np.zeros(self.w.shape[0], dtype=np.int64))
+        return self._kernel().with_state(state)
+
+    def kernel(self) -> kernels.LearnerKernel | None:
+        """The row kernels (``bench.kernels``), or None for a subclass that changes what is
+        computed."""
         base = DifferentialAC if self.average else DiscountedAC
-        if not kernels.unchanged(self, base, "act", "update", "reset_trial", "_features",
-                                 "_draw", "diagnostic_names", "take_noise"):
+        if not kernels.unchanged(self, base, "act", "update", "reset_trial", "_draw",
+                                 "diagnostic_names", "take_noise", "_kernel", "_prepare",
+                                 "kernel"):
             return None
-        if plant_kernel.kind != "unicycle" or reward_kernel.kind != "navigation":
-            return None
-        from learners.fused_nav import NavigationTrials
-        return NavigationTrials(self, plant_kernel, reward_kernel)
+        return self._kernel()
 
     def act(self, x: np.ndarray, explore: bool) -> np.ndarray:
-        idx = self._features(x)
-        eps = self._draw() if explore else np.zeros_like(self._a)
-        u = np.empty_like(self._a)
-        _act_rows(idx, self.theta_mu, self.theta_sigma, self._params, self._center,
-                  self._half, eps, explore, self._a, self._mu, self._sig, self._tanh,
-                  self._sgm, u)
-        self._obs, self._idx = x, idx
-        return u
+        """A ~ π(·|S, θ) (``_dac_act_row`` on every row), clipped to the bounds."""
+        s = self._state
+        if explore:
+            s.noise[:, 0, :] = self._draw()
+        s.cursor[:] = 0
+        self._obs = x
+        return kernels.act_rows(self._kernel(), x, explore, self._a.shape[1])
 
     # ------------------------------------------------------------------ learning
 
     def update(self, transition: Transition) -> dict[str, np.ndarray]:
+        """The paper's update (``_dac_update_row``) on every active row. A transition that
+        does not start at the observation of the last ``act`` takes the applied action as
+        the sample."""
         tr = transition
         if tr.x is not self._obs:
-            # Not the observation of the last act(): take the applied action as the sample.
-            self._idx = self.coder.indices(tr.x)
-            u = np.empty_like(self._a)
-            _act_rows(self._idx, self.theta_mu, self.theta_sigma, self._params, self._center,
-                      self._half, np.zeros_like(self._a), False, self._a, self._mu,
-                      self._sig, self._tanh, self._sgm, u)
-            self._a[...] = tr.u
+            _resample_rows(self._state, np.ascontiguousarray(tr.x, dtype=np.float64),
+                           np.ascontiguousarray(tr.u, dtype=np.float64))
             self._obs = tr.x
-        idx1 = self.coder.indices(tr.x_next)
-        delta = np.empty(self.w.shape[0])
-        reward = np.ascontiguousarray(tr.reward, dtype=np.float64)
-        active = np.ascontiguousarray(tr.active, dtype=np.bool_)
-        _update_rows(self._idx, idx1, reward, active, bool(tr.explore), self.w, self.theta_mu,
-                     self.theta_sigma, self.rbar, self.z_w, self.z_mu, self.z_sigma, self._a,
-                     self._mu, self._sig, self._tanh, self._sgm, self._half, self._params,
-                     delta)
-        self._next_obs, self._next_idx = tr.x_next, idx1
-        diag = {"td_error": delta, "sigma": self._sig.mean(axis=1)}
-        if self.average:
-            diag["avg_reward"] = self.rbar.copy()
-        return diag
+        diag = kernels.update_rows(self._kernel(), tr.x, tr.u,
+                                   np.asarray(tr.reward, dtype=np.float64), tr.x_next, None,
+                                   bool(tr.explore), tr.active)
+        return {name: diag[:, i].copy() for i, name in enumerate(self.diagnostic_names())}
 
     # ------------------------------------------------------------------ inspection
 
     def value(self, x: np.ndarray) -> np.ndarray:
         """v̂(x) per row (B,)."""
         idx = self.coder.indices(x)
-        return np.take_along_axis(self.w, idx, axis=1).sum(axis=1)
+        out = np.empty(idx.shape[0])
+        _value_rows(self.w, idx, out)
+        return out
 
     def policy(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(μ, σ) of the current policy at x, each (B, m)."""
@@ -328,7 +354,7 @@ def _act_row(idx, th_mu, th_sig, p, center, half, eps, explore, a_out, mu_out, s
         u_out[a] = min(max(act, center[a] - half[a]), center[a] + half[a])
 
 
-@numba.njit(cache=True)
+@kernels.jit
 def _act_rows(idx, th_mu, th_sig, p, center, half, eps, explore, a_out, mu_out, sig_out,
               tanh_out, sgm_out, u_out):  # pragma: no cover - jit
     for i in range(idx.shape[0]):
@@ -347,11 +373,8 @@ def _update_row(idx, idx1, reward, explore, w, th_mu, th_sig, rbar, z_w, z_mu, z
     n = idx.shape[0]
     m = th_mu.shape[0]
     F = w.shape[0]
-    v = 0.0
-    v1 = 0.0
-    for k in range(n):
-        v += w[idx[k]]
-        v1 += w[idx1[k]]
+    v = _value(w, idx)
+    v1 = _value(w, idx1)
     if average:
         delta = reward - rbar[0] + v1 - v
         rbar[0] += alpha_r * delta
@@ -402,13 +425,91 @@ def _update_row(idx, idx1, reward, explore, w, th_mu, th_sig, rbar, z_w, z_mu, z
     return delta
 
 
-@numba.njit(cache=True)
-def _update_rows(idx, idx1, reward, active, explore, w, th_mu, th_sig, rbar, z_w, z_mu, z_sig,
-                 a_s, mu_s, sig_s, tanh_s, sgm_s, half, p, delta_out):  # pragma: no cover - jit
+@kernels.inline
+def _value(w, idx):  # pragma: no cover - jit
+    """v̂(S) = w · φ(S): the weights of the active features, summed in order."""
+    v = 0.0
+    for k in range(idx.shape[0]):
+        v += w[idx[k]]
+    return v
+
+
+@kernels.jit
+def _value_rows(w, idx, out):  # pragma: no cover - jit
     for i in range(idx.shape[0]):
-        if not active[i]:
-            delta_out[i] = 0.0
-            continue
-        delta_out[i] = _update_row(idx[i], idx1[i], reward[i], explore, w[i], th_mu[i],
-                                   th_sig[i], rbar[i:i + 1], z_w[i], z_mu[i], z_sig[i],
-                                   a_s[i], mu_s[i], sig_s[i], tanh_s[i], sgm_s[i], half, p)
+        out[i] = _value(w[i], idx[i])
+
+
+@kernels.inline
+def _reset_row(s, b, trial, explore):  # pragma: no cover - jit
+    """Start of a trial: the traces of row b cleared if ``reset_traces``."""
+    if s.params[12] > 0.5:
+        s.z_w[b][:] = 0.0
+        s.z_mu[b][:] = 0.0
+        s.z_sigma[b][:] = 0.0
+
+
+@kernels.inline
+def _dac_act_row(s, b, obs, explore, u):  # pragma: no cover - jit
+    """A ~ π(·|S, θ) on row b: the features of S (those of the last update's next
+    observation if S is it), then ``_act_row`` with the row's next normals if exploring."""
+    idx = s.idx[b]
+    same = s.have_next[b]
+    for i in range(obs.shape[0]):
+        same &= obs[i] == s.obs_next[b, i]
+    if same:
+        for k in range(idx.shape[0]):
+            idx[k] = s.idx_next[b, k]
+    else:
+        tile_features(s.tiles, obs, idx)
+    eps = s.eps[b]
+    if explore:
+        e = s.cursor[b]
+        for j in range(eps.shape[0]):
+            eps[j] = s.noise[b, e, j]
+        s.cursor[b] = e + 1
+    else:
+        for j in range(eps.shape[0]):
+            eps[j] = 0.0
+    _act_row(idx, s.theta_mu[b], s.theta_sigma[b], s.params, s.center, s.half, eps, explore,
+             s.a[b], s.mu[b], s.sig[b], s.tanh[b], s.sgm[b], u)
+
+
+@kernels.row_kernel
+def _resample_row(s, b, obs, u):  # pragma: no cover - jit
+    """An update without its act: the features of obs, the policy there (no noise) and the
+    applied action u as the sample."""
+    tile_features(s.tiles, obs, s.idx[b])
+    _act_row(s.idx[b], s.theta_mu[b], s.theta_sigma[b], s.params, s.center, s.half, s.eps[b],
+             False, s.a[b], s.mu[b], s.sig[b], s.tanh[b], s.sgm[b], s.eps[b])
+    for j in range(u.shape[0]):
+        s.a[b, j] = u[j]
+
+
+@kernels.jit
+def _resample_rows(s, obs, u):  # pragma: no cover - jit
+    for b in range(obs.shape[0]):
+        _resample_row(s, b, obs[b], u[b])
+
+
+@kernels.inline
+def _dac_update_row(s, b, obs, u, r, obs_next, events, explore,
+                    diag):  # pragma: no cover - jit
+    """The paper's update on row b (``_update_row``, module docstring) with the features of
+    S' kept for the next act. Diagnostics: δ, the mean σ, R̄ (differential)."""
+    idx1 = s.idx_next[b]
+    tile_features(s.tiles, obs_next, idx1)
+    for i in range(obs_next.shape[0]):
+        s.obs_next[b, i] = obs_next[i]
+    s.have_next[b] = True
+    delta = _update_row(s.idx[b], idx1, r, explore, s.w[b], s.theta_mu[b], s.theta_sigma[b],
+                        s.rbar[b:b + 1], s.z_w[b], s.z_mu[b], s.z_sigma[b], s.a[b], s.mu[b],
+                        s.sig[b], s.tanh[b], s.sgm[b], s.half, s.params)
+    diag[0] = delta
+    m = s.sig.shape[1]
+    sm = s.sig[b, 0]
+    for j in range(1, m):
+        sm = sm + s.sig[b, j]
+    diag[1] = sm / m
+    if s.params[9] > 0.5:
+        diag[2] = s.rbar[b]

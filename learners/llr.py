@@ -74,7 +74,7 @@ are compiled with ``cache=True`` (the first process compiles, later ones load th
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 from numba import njit
@@ -652,7 +652,7 @@ def _fit_beta_any(A, Yk, k, p, m, Aw, Rw, Vw, beta, cen):
         beta[d, o] = w
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _scratch(work, iwork, N, K, d, m):
     """The scratch tuple of one row's query: views into the flat float scratch ``work``
     (``_scratch_size`` long): distances (N,), block minima, regressors A and Yk, the QR/SVD
@@ -1504,6 +1504,7 @@ class LLR:
         self._own_query = LLRQuery(B, d, m, K)
         self.version = 0
         """Bumped on every change of the memory; a query remembers the version it saw."""
+        self._memory: Memory | None = None
 
     # -- queries --------------------------------------------------------------------------
 
@@ -1594,9 +1595,117 @@ class LLR:
         self.last[rows] = -1
         self.reindex(active)
 
+    def memory(self) -> Memory:
+        """This LLR's arrays as its row kernels read them, with a scratch per row (made at
+        the first call, then the same)."""
+        if self._memory is None:
+            B, s = self.batch, self.spec
+            N, K, d, m = s.capacity, s.neighbours, s.in_dim, s.out_dim
+            self._memory = Memory(
+                self.XT, self.Y, self.score, self.trace, self.fill, self.last, self.IX,
+                self._W, self._wrap, self._low, self._high, int(K), self._robust, self._misfit,
+                self._keep, self._gain, float(s.trace_decay), float(s.alpha),
+                _batch_scratch(B, N, K, d, m))
+        return self._memory
+
     def reindex(self, active: np.ndarray | None = None) -> None:
         """Rebuild the spatial index of the active rows (all by default) at their next query:
         needed after writing ``X``/``XT`` other than through ``insert``/``update``."""
         rows = slice(None) if active is None else np.asarray(active, dtype=bool)
         self.IX[rows, 0] = _IX_BUILD if self._indexed else _IX_OFF
         self.version += 1
+
+
+# --------------------------------------------------------------------------------------------
+# One row of a memory, for the learners' row kernels
+# --------------------------------------------------------------------------------------------
+
+class Memory(NamedTuple):
+    """One LLR's arrays (batch first) and parameters as its row kernels read them
+    (:meth:`LLR.memory`); ``scratch`` holds a scratch per row (the arrays of :func:`_scratch`
+    with a batch axis first), kept from one query to the next of that row (a query may reuse
+    its distances or fit)."""
+
+    XT: np.ndarray
+    Y: np.ndarray
+    score: np.ndarray
+    trace: np.ndarray
+    fill: np.ndarray
+    last: np.ndarray
+    IX: np.ndarray
+    W: np.ndarray
+    wrap: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+    K: int
+    robust: bool
+    misfit: bool
+    keep: float
+    gain: float
+    trace_decay: float
+    alpha: float
+    scratch: tuple
+
+
+class Query(NamedTuple):
+    """The results of one query per row (batch first): output ``y (B, m)``, gradient
+    ``g (B, d, m)``, and for the ``cnt (B,)`` neighbours their slots ``nb``, local-fit values
+    ``fit (B, K, m)`` and measures ``meas``; ``nb``/``meas`` hold ``spare`` more entries
+    (``_query_row_spare``)."""
+
+    y: np.ndarray
+    g: np.ndarray
+    nb: np.ndarray
+    fit: np.ndarray
+    meas: np.ndarray
+    cnt: np.ndarray
+
+
+def query_buffers(batch: int, in_dim: int, out_dim: int, neighbours: int,
+                  spare: int = 0) -> Query:
+    """Zeroed :class:`Query` arrays for ``batch`` rows."""
+    k = max(neighbours, 1)
+    return Query(np.zeros((batch, out_dim)), np.zeros((batch, in_dim, out_dim)),
+                 np.zeros((batch, k + spare), dtype=np.int64), np.zeros((batch, k, out_dim)),
+                 np.zeros((batch, k + spare)), np.zeros(batch, dtype=np.int64))
+
+
+@njit(cache=True, inline="always")
+def row_scratch(mem, b):  # pragma: no cover - jit
+    """Row b's scratch tuple of ``mem`` (views, as :func:`_scratch` lays them out)."""
+    s = mem.scratch
+    return (s[0][b], s[1][b], s[2][b], s[3][b], s[4][b], s[5][b], s[6][b], s[7][b], s[8][b],
+            s[9][b], s[10][b], s[11][b])
+
+
+def _batch_scratch(B: int, N: int, K: int, d: int, m: int) -> tuple:
+    """Zeroed scratch arrays for ``B`` rows: those of :func:`_scratch`, each with a batch axis
+    first (a row's views then need no reshape)."""
+    p = d + 1
+    kk = max(K, p)
+    return (np.zeros((B, N)), np.zeros((B, (N + _BLOCK - 1) // _BLOCK)), np.zeros((B, kk, p)),
+            np.zeros((B, kk, m)), np.zeros((B, kk, p)), np.zeros((B, p, p)),
+            np.zeros((B, p, p)), np.zeros((B, p, m)), np.zeros((B, d)),
+            np.zeros((B, _iscratch_size(N)), dtype=np.int64), np.zeros((B, kk, m)),
+            np.zeros((B, d + m)))
+
+
+@njit(cache=True, inline="always")
+def query_into(mem, b, q, out, sc):  # pragma: no cover - jit
+    """Spec query steps 1–6 of row b at q into row b of ``out``; returns the count."""
+    cnt, _status = _query_row(mem.XT[b], mem.IX[b], mem.Y[b], mem.fill[b], q, mem.W, mem.wrap,
+                              mem.robust, mem.misfit, mem.K, out.y[b], out.g[b], out.nb[b],
+                              out.fit[b], out.meas[b], sc)
+    out.cnt[b] = cnt
+    return cnt
+
+
+@njit(cache=True, inline="always")
+def update_from(mem, b, err, x, y, q):  # pragma: no cover - jit
+    """Spec "Update (err, x, y)" of row b given its query at x (row b of ``q``)."""
+    slot, n = _update_row(mem.XT[b], mem.IX[b], mem.W, mem.Y[b], mem.score[b], mem.trace[b],
+                          mem.fill[b], mem.last[b], err, x, y, mem.misfit, mem.keep, mem.gain,
+                          mem.trace_decay, mem.alpha, mem.low, mem.high, q.y[b], q.nb[b],
+                          q.cnt[b], q.fit[b], q.meas[b])
+    mem.last[b] = slot
+    mem.fill[b] = n

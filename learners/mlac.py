@@ -29,16 +29,18 @@ several).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
+from bench import kernels
 from bench.errors import ConfigError
-from bench.types import ArraySpec, Reward, Transition, wrap_angle
-from learners.llr import LLR, LLRQueries, LLRSpec
-from learners.sac import ActorCritic, SacConfig, row_norm
+from bench.types import wrap_angle_kernel
+from learners.llr import (LLR, LLRSpec, Memory, Query, query_buffers, query_into, row_scratch,
+                          update_from)
+from learners.sac import (ActorCritic, ActorCriticState, SacConfig, _critic_at_next,
+                          _critic_at_x, _critic_step)
 
 
 @dataclass(frozen=True)
@@ -83,36 +85,99 @@ class MlacConfig(SacConfig):
                               f"{self.saturation_guard}", "use a fraction such as 0.92")
 
 
+class MlacState(NamedTuple):
+    """SAC's state (``ActorCriticState``, the same fields first) and MLAC's: the process
+    model, the queries of the critic at the model's prediction p (``qp``) and of the model at
+    (x_k, u_pol) and (x_k, u_k) (``qo``, ``qk``), the step's vectors, the saturation guard's
+    bounds, the plant's angle columns and the reward's state (for its ∂ρ/∂u kernel)."""
+
+    actor: Memory
+    critic: Memory
+    qa: Query
+    qx: Query
+    qn: Query
+    noise: np.ndarray
+    cursor: np.ndarray
+    step: np.ndarray
+    u_pol: np.ndarray
+    du: np.ndarray
+    c_prev: np.ndarray
+    c_prev_n: np.ndarray
+    c_prev_sel: np.ndarray
+    err1: np.ndarray
+    v1: np.ndarray
+    aerr: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+    sigma: float
+    gamma: float
+    explore_every: int
+    critic_reuse: bool
+    model: Memory
+    qp: Query
+    qo: Query
+    qk: Query
+    xu: np.ndarray
+    xpol: np.ndarray
+    dfdu: np.ndarray
+    g: np.ndarray
+    ag: np.ndarray
+    x_unw: np.ndarray
+    merr: np.ndarray
+    guard_low: np.ndarray
+    guard_high: np.ndarray
+    angle: np.ndarray
+    reward: tuple
+
+
 class Mlac(ActorCritic):
     """Model-learning actor-critic (spec "One MLAC step"); see the module docstring."""
 
     Config = MlacConfig
     VERSION = "2"  # 2: LLR fits by the centred normal equations (llr._fit_beta)
 
-    def __init__(self, config: MlacConfig, state_spec: ArraySpec, action_spec: ArraySpec,
-                 rngs: Sequence[np.random.Generator],
-                 init_rngs: Sequence[np.random.Generator], reward: Reward) -> None:
-        super().__init__(config, state_spec, action_spec, rngs, init_rngs, reward)
-        c = config
-        n, m, B = self.n, self.m, self.batch
+    def _model(self) -> LLR:
+        c, n, m = self.config, self.n, self.m
         if len(c.model_weights) != n + m:
             raise ConfigError(f"Mlac: model_weights has {len(c.model_weights)} entries for "
                               f"{n} states + {m} actions", f"give {n + m} weights")
-        self.model = LLR(LLRSpec(
+        return LLR(LLRSpec(
             in_dim=n + m, out_dim=n, capacity=c.model_size, neighbours=c.model_neighbours,
             weights=tuple(c.model_weights), robust=c.model_robust, score=c.model_score,
             alpha=c.model_alpha, trace_decay=c.gamma * c.model_lambda,
-            score_decay=c.score_decay), B)
-        self._angle = np.flatnonzero(np.asarray(state_spec.wrap, dtype=bool))
-        self._guard_low = c.saturation_guard * self._low
-        self._guard_high = c.saturation_guard * self._high
-        self._model_q = LLRQueries(2, B, n + m, n, c.model_neighbours)
+            score_decay=c.score_decay), self.batch)
 
-    _critic_points = 3
-    """The critic is queried at p, x_k and x_{k+1} per step, in one pass."""
+    def _make_state(self) -> MlacState:
+        c, B, n, m = self.config, self.batch, self.n, self.m
+        guard = float(c.saturation_guard)
+        rk = self._reward_kernel
+        return MlacState(
+            *super()._make_state(), model=self.model.memory(),
+            qp=query_buffers(B, n, 1, c.critic_neighbours),
+            qo=query_buffers(B, n + m, n, c.model_neighbours),
+            qk=query_buffers(B, n + m, n, c.model_neighbours), xu=np.zeros((B, n + m)),
+            xpol=np.zeros((B, n + m)), dfdu=np.zeros((B, m, n)), g=np.zeros((B, m)),
+            ag=np.zeros((B, m)), x_unw=np.zeros((B, n)), merr=np.zeros((B, n)),
+            guard_low=guard * self._low, guard_high=guard * self._high,
+            angle=np.asarray(self.state_spec.wrap, dtype=np.bool_),
+            reward=rk.state if rk is not None else ())
 
-    def _approximators(self) -> list[LLR]:
-        return [self.actor, self.critic, self.model]
+    def _update(self) -> Any:
+        """``_mlac_update_row`` with the reward's ∂ρ/∂u kernel bound (``_gradient_given``
+        for a reward without one: the Python path then puts its ∂ρ/∂u into ``ag``)."""
+        rk = self._reward_kernel
+        return kernels.compose(_mlac_update_row, reward_gradient=(
+            rk.gradient if rk is not None else _gradient_given))
+
+    def _before_update(self, s: Any) -> None:
+        if self._reward_kernel is None:
+            s.ag[...] = self.reward.action_gradient(s.u_pol.copy())
+
+    def kernel(self) -> kernels.LearnerKernel | None:
+        """The row kernels, or None (a subclass, or a reward without a kernel for ∂ρ/∂u)."""
+        if self._reward_kernel is None:
+            return None
+        return super().kernel()
 
     def diagnostic_names(self) -> tuple[str, ...]:
         names = ("td_error", "value", "model_error")
@@ -120,46 +185,86 @@ class Mlac(ActorCritic):
             return names + ("actor_gradient",)
         return names + tuple(f"actor_gradient_{name}" for name in self.action_spec.names)
 
-    def update(self, transition: Transition) -> dict[str, np.ndarray]:
-        """Spec "One MLAC step", steps 3–9 (see the module docstring)."""
-        x, u, r, xn, active = self._begin(transition)
-        n, m, u_pol = self.n, self.m, self._u_pol
-        # Step 3: model predictions at the greedy action and at the applied one.
-        xu = np.concatenate((x, u), axis=1)
-        qpol, qk = self.model.query_many([np.concatenate((x, u_pol), axis=1), xu],
-                                         self._model_q)
-        dfdu = qpol.gradient[:, n:, :].copy()                       # (B, m, n): ∂f̂_s/∂u_j
-        # Step 4: saturation guard.
-        saturated = np.any((u_pol < self._guard_low) | (u_pol > self._guard_high), axis=1)
-        dfdu[saturated] = 0.0
-        # Step 5: g = γ (∂V̂/∂x at p) · ∂f̂/∂u + ∂ρ/∂u.
-        # The critic's memory does not change before step 9: query it at p, x_k, x_{k+1} now.
-        qp, qx, qn = self.critic.query_many([qpol.output, x, xn], self._critic_q)
-        dvdx = qp.gradient[:, :, 0]
-        dvdu = dvdx[:, None, 0] * dfdu[:, :, 0]
-        for s in range(1, n):
-            dvdu = dvdu + dvdx[:, None, s] * dfdu[:, :, s]
-        g = self.config.gamma * dvdu + self.reward.action_gradient(u_pol)
-        # Step 6: model update towards the unwrapped next state.
-        x_unw = xn.copy()
-        if self._angle.size:
-            x_unw[:, self._angle] = x[:, self._angle] + wrap_angle(xn[:, self._angle]
-                                                                   - x[:, self._angle])
-        model_err = x_unw - qk.output
-        model_error = row_norm(model_err)
-        self.model.update(model_err, xu, x_unw, active, query=qk)
-        # Step 7: actor update with the applied action (not in the final greedy trial).
-        if transition.explore:
-            self.actor.update(g, x, u, active, query=self._actor_q)
-        # Step 9: critic.
-        delta, v_prev = self._critic_step(qx, qn, x, r, active)
-        out = {"td_error": delta, "value": v_prev, "model_error": model_error}
-        if m == 1:
-            out["actor_gradient"] = g[:, 0].copy()
-        else:
-            for j, name in enumerate(self.action_spec.names):
-                out[f"actor_gradient_{name}"] = g[:, j].copy()
-        return out
+
+@kernels.row_kernel
+def _gradient_given(s, b, u, out):  # pragma: no cover - jit
+    """For a reward without a gradient kernel: ``ag`` holds ∂ρ/∂u already."""
 
 
-Mlac._fused_base = Mlac
+@kernels.inline
+def _mlac_reset_row(s, b, trial, explore):  # pragma: no cover - jit
+    """Start of a trial: every eligibility trace of row b to 0 (memories persist)."""
+    s.actor.trace[b][:] = 0.0
+    s.critic.trace[b][:] = 0.0
+    s.model.trace[b][:] = 0.0
+    s.step[b] = 0
+
+
+@kernels.inline
+def _mlac_update_row(s, b, x, u, r, x_next, events, explore, diag):  # pragma: no cover - jit
+    """Spec "One MLAC step", steps 3–9, on row b (see the module docstring)."""
+    n = x.shape[0]
+    m = u.shape[0]
+    u_pol = s.u_pol[b]
+    xu = s.xu[b]
+    xpol = s.xpol[b]
+    dfdu = s.dfdu[b]
+    g = s.g[b]
+    ag = s.ag[b]
+    x_unw = s.x_unw[b]
+    merr = s.merr[b]
+    for i in range(n):
+        xu[i] = x[i]
+        xpol[i] = x[i]
+    for j in range(m):
+        xu[n + j] = u[j]
+        xpol[n + j] = u_pol[j]
+    # Step 3: f̂(x_k, u_pol) and f̂(x_k, u_k).
+    msc = row_scratch(s.model, b)
+    query_into(s.model, b, xpol, s.qo, msc)
+    query_into(s.model, b, xu, s.qk, msc)
+    # Step 4: saturation guard.
+    saturated = False
+    for j in range(m):
+        if u_pol[j] < s.guard_low[j] or u_pol[j] > s.guard_high[j]:
+            saturated = True
+    for j in range(m):
+        for i in range(n):
+            dfdu[j, i] = 0.0 if saturated else s.qo.g[b, n + j, i]
+    # Step 5: the critic at x_k, p, x_{k+1} (its memory is unchanged until step 9; x_k first:
+    # it may reuse the scratch's distances from x_{k+1} of the step before).
+    csc = row_scratch(s.critic, b)
+    _critic_at_x(s, b, x, csc)
+    query_into(s.critic, b, s.qo.y[b], s.qp, csc)
+    _critic_at_next(s, b, x_next, csc)
+    reward_gradient(s.reward, b, u_pol, ag)  # noqa: F821 - bound by kernels.compose
+    for j in range(m):
+        dv = s.qp.g[b, 0, 0] * dfdu[j, 0]
+        for i in range(1, n):
+            dv = dv + s.qp.g[b, i, 0] * dfdu[j, i]
+        g[j] = s.gamma * dv + ag[j]
+    # Step 6: model update towards the unwrapped next state.
+    for i in range(n):
+        x_unw[i] = (x[i] + wrap_angle_kernel(x_next[i] - x[i])) if s.angle[i] else x_next[i]
+    for i in range(n):
+        merr[i] = x_unw[i] - s.qk.y[b, i]
+    me = merr[0] * merr[0]
+    for i in range(1, n):
+        me = me + merr[i] * merr[i]
+    model_error = np.sqrt(me)
+    update_from(s.model, b, merr, xu, x_unw, s.qk)
+    # Step 7: actor update with the applied action (not in the final greedy trial).
+    if explore:
+        update_from(s.actor, b, g, x, u, s.qa)
+    # Step 9: critic.
+    delta, v_prev = _critic_step(s, b, x, r)
+    diag[0] = delta
+    diag[1] = v_prev
+    diag[2] = model_error
+    for j in range(m):
+        diag[3 + j] = g[j]
+
+
+Mlac._update_kernel = _mlac_update_row
+Mlac._reset_kernel = _mlac_reset_row
+Mlac._kernel_base = Mlac

@@ -1,7 +1,11 @@
-"""Standard actor-critic (SAC) with LLR actor and critic (spec ``mlac.md``, "SAC baseline").
+"""Standard actor-critic (SAC) with LLR actor and critic (the "SAC baseline" of the MLAC design
+note, docs/design.md).
 
 Also the machinery MLAC shares: the actor and critic LLRs, Gaussian exploration, the critic's
-TD step, the act/update bookkeeping (:class:`ActorCritic`).
+TD step, the act/update bookkeeping (:class:`ActorCritic`). The math is written once, as row
+kernels (``bench.kernels``): ``_act_row`` and ``_sac_update_row`` here, ``_mlac_update_row`` in
+:mod:`learners.mlac`; ``act``/``update`` loop the batch's rows through them, and the compiled
+trial loop calls the same functions.
 
 One step k of trial j, as the runner drives it (``act`` → plant → reward → ``update``):
 
@@ -23,13 +27,15 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar, Literal, NamedTuple
 
 import numpy as np
 
+from bench import kernels
 from bench.errors import ConfigError
-from bench.types import ArraySpec, Reward, Transition
-from learners.llr import LLR, LLRQueries, LLRQuery, LLRSpec
+from bench.types import ArraySpec, Reward, Transition, clip_kernel
+from learners.llr import (LLR, LLRSpec, Memory, Query, _query_row, _query_row_spare,
+                          _requery_row, query_buffers, query_into, row_scratch, update_from)
 
 
 @dataclass(frozen=True)
@@ -142,12 +148,36 @@ class GaussianStream:
         return out
 
 
-def row_norm(e: np.ndarray) -> np.ndarray:
-    """‖e_b‖₂ of every row of e (B, n), column by column (elementwise only: batch-invariant)."""
-    s = e[:, 0] * e[:, 0]
-    for j in range(1, e.shape[1]):
-        s = s + e[:, j] * e[:, j]
-    return np.sqrt(s)
+class ActorCriticState(NamedTuple):
+    """What SAC's row kernels read and write, batch first (one row per experiment), and what
+    MLAC's state (``learners.mlac.MlacState``) starts with. ``qa`` is the actor's query at x_k
+    (from ``act`` to the actor's update); ``qx``, ``qn`` the critic's at x_k and x_{k+1}
+    (``qn`` is kept for the next step's query at x_k, :func:`_critic_at_x`). ``noise (B,
+    draws, m)`` holds the row's standard normals from ``cursor`` on; ``step`` counts the steps
+    of the trial."""
+
+    actor: Memory
+    critic: Memory
+    qa: Query
+    qx: Query
+    qn: Query
+    noise: np.ndarray
+    cursor: np.ndarray
+    step: np.ndarray
+    u_pol: np.ndarray
+    du: np.ndarray
+    c_prev: np.ndarray
+    c_prev_n: np.ndarray
+    c_prev_sel: np.ndarray
+    err1: np.ndarray
+    v1: np.ndarray
+    aerr: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+    sigma: float
+    gamma: float
+    explore_every: int
+    critic_reuse: bool
 
 
 class ActorCritic:
@@ -155,15 +185,16 @@ class ActorCritic:
 
     Config: ClassVar[type] = SacConfig
     VERSION: ClassVar[str] = "2"  # 2: LLR fits by the centred normal equations
-    _fused_base: ClassVar[type | None] = None
-    """The class whose ``act``/``update`` the compiled loop mirrors (Sac, Mlac); a subclass
-    that overrides one of them gets the Python loop."""
+    _kernel_base: ClassVar[type | None] = None
+    """The class whose ``act``/``update`` the row kernels are (Sac, Mlac); a subclass that
+    overrides one of them gets the Python loop with its own code."""
+    _update_kernel: ClassVar[Any] = None
+    _reset_kernel: ClassVar[Any] = None
 
     def __init__(self, config: Any, state_spec: ArraySpec, action_spec: ArraySpec,
                  rngs: Sequence[np.random.Generator],
                  init_rngs: Sequence[np.random.Generator], reward: Reward) -> None:
-        c = config
-        self.config = c
+        c = self.config = config
         self.state_spec = state_spec
         self.action_spec = action_spec
         self.reward = reward
@@ -188,95 +219,233 @@ class ActorCritic:
             weights=tuple(c.state_weights), wrap=self._wrap, robust=c.critic_robust,
             score=c.critic_score, alpha=c.critic_alpha, trace_decay=c.gamma * c.critic_lambda,
             score_decay=c.score_decay), B)
+        model = self._model()
+        if model is not None:
+            self.model = model
         self._noise = GaussianStream(rngs, m)
         self._init_rngs = list(init_rngs)  # unused: memories start empty (spec)
-        self._actor_q = LLRQuery(B, n, m, c.actor_neighbours)
-        self._critic_q = LLRQueries(self._critic_points, B, n, 1, c.critic_neighbours)
         self._active = np.ones(B, dtype=bool)
-        self._step = 0
         self._x_act: np.ndarray | None = None
-        self._u_pol = np.zeros((B, m))
-        self._du = np.zeros((B, m))
+        # The reward's ∂ρ/∂u (MLAC step 5) through its kernel; a reward without one gives it
+        # by its own method, into ``ag`` (``_gradient_given``).
+        rk = reward.kernel() if hasattr(reward, "kernel") else None
+        self._reward_kernel = rk if rk is not None and rk.gradient is not None else None
+        self._state = self._make_state()
+        self._lk = kernels.LearnerKernel(self._state, type(self)._reset_kernel, _act_row,
+                                         self._update(), self.diagnostic_names(),
+                                         self._prepare)
+
+    def _model(self) -> LLR | None:
+        return None
+
+    def _update(self) -> Any:
+        """The update kernel (MLAC's binds its reward's gradient kernel)."""
+        return type(self)._update_kernel
+
+    def _make_state(self) -> ActorCriticState:
+        c, B, n, m = self.config, self.batch, self.n, self.m
+        spare = 0 if self.critic.spec.score == "misfit" else 1
+        return ActorCriticState(
+            actor=self.actor.memory(), critic=self.critic.memory(),
+            qa=query_buffers(B, n, m, c.actor_neighbours),
+            qx=query_buffers(B, n, 1, c.critic_neighbours, 1),
+            qn=query_buffers(B, n, 1, c.critic_neighbours, 1),
+            noise=np.zeros((B, 1, m)), cursor=np.zeros(B, dtype=np.int64),
+            step=np.zeros(B, dtype=np.int64), u_pol=np.zeros((B, m)), du=np.zeros((B, m)),
+            c_prev=np.full((B, n), np.nan), c_prev_n=np.full(B, -1, dtype=np.int64),
+            c_prev_sel=np.zeros(B, dtype=np.int64), err1=np.zeros((B, 1)),
+            v1=np.zeros((B, 1)), aerr=np.zeros((B, m)), low=self._low, high=self._high,
+            sigma=float(c.sigma), gamma=float(c.gamma), explore_every=int(c.explore_every),
+            critic_reuse=spare == 1)
 
     # -- Learner protocol -------------------------------------------------------------------
 
     def reset_trial(self, trial: int, explore: bool) -> None:
         """Traces reset at the start of every trial (spec); memories persist."""
-        for llr in self._approximators():
-            llr.reset_traces(self._active)
-        self._step = 0
+        kernels.reset_rows(self._kernel(), self.batch, trial, explore)
         self._x_act = None
 
     def act(self, x: np.ndarray, explore: bool) -> np.ndarray:
-        """u_k = sat(sat(π̂(x_k)) + Δu) (MLAC step 1); keeps u_pol, Δu and the actor query."""
+        """u_k = sat(sat(π̂(x_k)) + Δu) (MLAC step 1), ``_act_row`` on every row."""
+        s = self._state
         x = np.ascontiguousarray(x, dtype=np.float64)
-        q = self.actor.query(x, out=self._actor_q)
-        self._u_pol = np.clip(q.output, self._low, self._high)
-        if explore and self._step % self.config.explore_every == 0:
-            self._du = self.config.sigma * self._noise.draw()
-        else:
-            self._du = np.zeros((self.batch, self.m))
+        if explore and _exploring_step(int(s.step[0]), int(s.explore_every)):
+            s.noise[:, 0, :] = self._noise.draw()
+        s.cursor[:] = 0
         self._x_act = x.copy()
-        self._step += 1
-        return np.clip(self._u_pol + self._du, self._low, self._high)
+        return kernels.act_rows(self._kernel(), x, explore, self.m)
 
     def update(self, transition: Transition) -> dict[str, np.ndarray]:
-        raise NotImplementedError
+        """The learner's step (``_sac_update_row`` / ``_mlac_update_row``) on every active
+        row. A transition that does not start where the last ``act`` was takes the applied
+        action as the sample: u_pol = sat(π̂(x)), Δu = u − u_pol."""
+        tr = transition
+        x = np.ascontiguousarray(tr.x, dtype=np.float64)
+        u = np.ascontiguousarray(tr.u, dtype=np.float64)
+        active = np.ascontiguousarray(tr.active, dtype=np.bool_)
+        self._active = active.copy()
+        s = self._state
+        if self._x_act is None or not np.array_equal(self._x_act, x, equal_nan=True):
+            _rederive_rows(s, x, u)
+        self._x_act = None
+        self._before_update(s)
+        diag = kernels.update_rows(self._kernel(), x, u, np.asarray(tr.reward, dtype=np.float64),
+                                   tr.x_next, None, bool(tr.explore), active)
+        return {name: diag[:, i].copy() for i, name in enumerate(self.diagnostic_names())}
 
     def diagnostic_names(self) -> tuple[str, ...]:
         """The keys of ``update``'s diagnostics, in order."""
         return ("td_error", "value")
 
-    # -- compiled trial loop (bench.kernels) --------------------------------------------------
+    def _before_update(self, s: Any) -> None:
+        """What the Python path does before the update kernels (MLAC: ∂ρ/∂u of a reward
+        without a gradient kernel)."""
 
-    def compiled_trials(self, plant_kernel: Any, reward_kernel: Any) -> Any:
-        """The compiled trial loop (:mod:`learners.fused`) for the arm and a set-point reward,
-        or None: another plant or reward, or a subclass that changes what is computed."""
-        from bench import kernels
-        base = type(self)._fused_base
+    # -- row kernels (bench.kernels) --------------------------------------------------------
+
+    def _kernel(self) -> kernels.LearnerKernel:
+        return self._lk
+
+    def _prepare(self, trials: int, steps: int, explore: np.ndarray) -> kernels.LearnerKernel:
+        """The kernel for a compiled run of ``trials`` × ``steps``: every trial's exploration
+        noise drawn now (``GaussianStream.take``: the same numbers as step by step)."""
+        per_trial = -(-steps // int(self.config.explore_every))
+        draws = int(np.sum(explore)) * per_trial
+        state = self._state._replace(noise=self._noise.take(draws),
+                                     cursor=np.zeros(self.batch, dtype=np.int64))
+        return self._kernel().with_state(state)
+
+    def kernel(self) -> kernels.LearnerKernel | None:
+        """The row kernels (``bench.kernels``), or None for a subclass that changes what is
+        computed."""
+        base = type(self)._kernel_base
         if base is None or not kernels.unchanged(
-                self, base, "act", "update", "reset_trial", "_begin", "_critic_step",
-                "diagnostic_names", "_approximators"):
+                self, base, "act", "update", "reset_trial", "diagnostic_names", "_kernel",
+                "_prepare", "kernel", "_model", "_update", "_make_state"):
             return None
-        if (plant_kernel.kind != "arm" or reward_kernel.kind != "setpoint"
-                or self.n != 2 or self.m != 1):
-            return None
-        from learners.fused import ArmActorCriticTrials
-        return ArmActorCriticTrials(self, plant_kernel, reward_kernel)
+        return self._kernel()
 
-    # -- shared steps -----------------------------------------------------------------------
 
-    _critic_points = 2
-    """How many points the critic is queried at per step, in one pass (x_k, x_{k+1})."""
+@kernels.inline
+def _exploring_step(step, every):  # pragma: no cover - jit
+    """Whether step ``step`` of an exploring trial explores (every ``explore_every``-th)."""
+    return step % every == 0
 
-    def _approximators(self) -> list[LLR]:
-        return [self.actor, self.critic]
 
-    def _begin(self, tr: Transition) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                                               np.ndarray]:
-        """(x, u, r, x_next, active) as contiguous float arrays; re-derives u_pol and Δu if the
-        transition does not start where the last ``act`` was (Δu = u − u_pol then)."""
-        x = np.ascontiguousarray(tr.x, dtype=np.float64)
-        u = np.ascontiguousarray(tr.u, dtype=np.float64)
-        xn = np.ascontiguousarray(tr.x_next, dtype=np.float64)
-        r = np.asarray(tr.reward, dtype=np.float64)
-        active = np.ascontiguousarray(tr.active, dtype=np.bool_)
-        self._active = active.copy()
-        if self._x_act is None or not np.array_equal(self._x_act, x, equal_nan=True):
-            q = self.actor.query(x, out=self._actor_q)
-            self._u_pol = np.clip(q.output, self._low, self._high)
-            self._du = u - self._u_pol
-        self._x_act = None
-        return x, u, r, xn, active
+@kernels.inline
+def _reset_row(s, b, trial, explore):  # pragma: no cover - jit
+    """Start of a trial: every eligibility trace of row b to 0 (memories persist)."""
+    s.actor.trace[b][:] = 0.0
+    s.critic.trace[b][:] = 0.0
+    s.step[b] = 0
 
-    def _critic_step(self, qx: LLRQuery, qn: LLRQuery, x: np.ndarray, r: np.ndarray,
-                     active: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """MLAC step 9 given the critic's queries at x_k and x_{k+1}: δ = r + γ V̂(x_{k+1}) −
-        V̂(x_k); critic update(δ, x_k, V̂(x_k)). Returns (δ, V̂(x_k))."""
-        v_prev = qx.output.copy()
-        delta = r + self.config.gamma * qn.output[:, 0] - v_prev[:, 0]
-        self.critic.update(delta[:, None], x, v_prev, active, query=qx)
-        return delta, v_prev[:, 0]
+
+@kernels.inline
+def _act_row(s, b, x, explore, u):  # pragma: no cover - jit
+    """MLAC step 1 on row b: u_pol = sat(π̂(x_k)); Δu = σ z on exploring steps (z the row's
+    next standard normal), else 0; u_k = sat(u_pol + Δu). The actor's query at x_k is kept in
+    ``qa`` for its update."""
+    m = u.shape[0]
+    query_into(s.actor, b, x, s.qa, row_scratch(s.actor, b))
+    u_pol = s.u_pol[b]
+    du = s.du[b]
+    for j in range(m):
+        u_pol[j] = clip_kernel(s.qa.y[b, j], s.low[j], s.high[j])
+    if explore and _exploring_step(s.step[b], s.explore_every):
+        e = s.cursor[b]
+        for j in range(m):
+            du[j] = s.sigma * s.noise[b, e, j]
+        s.cursor[b] = e + 1
+    else:
+        for j in range(m):
+            du[j] = 0.0
+    s.step[b] += 1
+    for j in range(m):
+        u[j] = clip_kernel(u_pol[j] + du[j], s.low[j], s.high[j])
+
+
+@kernels.row_kernel
+def _rederive_row(s, b, x, u):  # pragma: no cover - jit
+    """u_pol = sat(π̂(x)) and Δu = u − u_pol of row b (an update without its act)."""
+    query_into(s.actor, b, x, s.qa, row_scratch(s.actor, b))
+    for j in range(u.shape[0]):
+        s.u_pol[b, j] = clip_kernel(s.qa.y[b, j], s.low[j], s.high[j])
+        s.du[b, j] = u[j] - s.u_pol[b, j]
+
+
+@kernels.jit
+def _rederive_rows(s, x, u):  # pragma: no cover - jit
+    for b in range(x.shape[0]):
+        _rederive_row(s, b, x[b], u[b])
+
+
+@kernels.inline
+def _critic_at_x(s, b, x, sc):  # pragma: no cover - jit
+    """The critic's query at x_k into ``qx``: ``_requery_row`` from the previous step's query
+    at x_{k+1} (``qn``: its ``c_prev_sel`` nearest and distances; the scratch holds its
+    distances) when x_k is that point and the memory had a sample then, else a fresh query.
+    The same results either way; returns the count."""
+    c, qx, qn = s.critic, s.qx, s.qn
+    same = s.critic_reuse and s.c_prev_n[b] > 0
+    for i in range(x.shape[0]):
+        same &= x[i] == s.c_prev[b, i]
+    if same:
+        for t in range(s.c_prev_sel[b]):
+            qx.nb[b, t] = qn.nb[b, t]
+            qx.meas[b, t] = qn.meas[b, t]
+        cnt, _st = _requery_row(c.XT[b], c.IX[b], c.Y[b], c.fill[b], x, c.W, c.wrap, c.robust,
+                                c.misfit, c.K, qx.y[b], qx.g[b], qx.nb[b], qx.fit[b],
+                                qx.meas[b], sc, s.c_prev_n[b], c.last[b], s.c_prev_sel[b])
+    else:
+        cnt, _st = _query_row(c.XT[b], c.IX[b], c.Y[b], c.fill[b], x, c.W, c.wrap, c.robust,
+                              c.misfit, c.K, qx.y[b], qx.g[b], qx.nb[b], qx.fit[b], qx.meas[b],
+                              sc)
+    qx.cnt[b] = cnt
+    return cnt
+
+
+@kernels.inline
+def _critic_at_next(s, b, x_next, sc):  # pragma: no cover - jit
+    """The critic's query at x_{k+1} into ``qn``, with a spare neighbour for the next step's
+    requery at x_k (a distance-scored critic); remembers the point and the fill."""
+    c, qn = s.critic, s.qn
+    cnt, _st, sel = _query_row_spare(c.XT[b], c.IX[b], c.Y[b], c.fill[b], x_next, c.W, c.wrap,
+                                     c.robust, c.misfit, c.K, 1 if s.critic_reuse else 0,
+                                     qn.y[b], qn.g[b], qn.nb[b], qn.fit[b], qn.meas[b], sc)
+    qn.cnt[b] = cnt
+    s.c_prev_sel[b] = sel
+    for i in range(x_next.shape[0]):
+        s.c_prev[b, i] = x_next[i]
+    s.c_prev_n[b] = c.fill[b]
+
+
+@kernels.inline
+def _critic_step(s, b, x, r):  # pragma: no cover - jit
+    """MLAC step 9 given the critic's queries at x_k and x_{k+1}: δ = r + γ V̂(x_{k+1}) −
+    V̂(x_k); critic update(δ, x_k, V̂(x_k)). Returns (δ, V̂(x_k))."""
+    v_prev = s.qx.y[b, 0]
+    delta = r + s.gamma * s.qn.y[b, 0] - v_prev
+    s.err1[b, 0] = delta
+    s.v1[b, 0] = v_prev
+    update_from(s.critic, b, s.err1[b], x, s.v1[b], s.qx)
+    return delta, v_prev
+
+
+@kernels.inline
+def _sac_update_row(s, b, x, u, r, x_next, events, explore, diag):  # pragma: no cover - jit
+    """SAC's step on row b: the critic's TD update (step 9), then, unless in the final greedy
+    trial, the actor's update(δ · Δu, x_k, u_k) with Δu the pre-saturation noise. Diagnostics:
+    δ, V̂(x_k)."""
+    sc = row_scratch(s.critic, b)
+    _critic_at_x(s, b, x, sc)
+    _critic_at_next(s, b, x_next, sc)
+    delta, v_prev = _critic_step(s, b, x, r)
+    if explore:
+        for j in range(u.shape[0]):
+            s.aerr[b, j] = delta * s.du[b, j]
+        update_from(s.actor, b, s.aerr[b], x, u, s.qa)
+    diag[0] = delta
+    diag[1] = v_prev
 
 
 class Sac(ActorCritic):
@@ -284,15 +453,8 @@ class Sac(ActorCritic):
 
     Config = SacConfig
     VERSION = "2"  # 2: LLR fits by the centred normal equations (llr._fit_beta)
-
-    def update(self, transition: Transition) -> dict[str, np.ndarray]:
-        """Critic TD update, then actor update(δ · Δu, x_k, u_k) unless in the final trial."""
-        x, u, r, xn, active = self._begin(transition)
-        qx, qn = self.critic.query_many([x, xn], self._critic_q)
-        delta, v_prev = self._critic_step(qx, qn, x, r, active)
-        if transition.explore:
-            self.actor.update(delta[:, None] * self._du, x, u, active, query=self._actor_q)
-        return {"td_error": delta, "value": v_prev}
+    _update_kernel = _sac_update_row
+    _reset_kernel = _reset_row
 
 
-Sac._fused_base = Sac
+Sac._kernel_base = Sac

@@ -17,8 +17,8 @@ an optional always-on bias feature (the last one). Features are returned as indi
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import NamedTuple
 
-import numba
 import numpy as np
 
 from bench import kernels
@@ -90,10 +90,12 @@ class TileCoder:
                    self.strides, self.offsets, self.per_tiling, self.bias, self.n_features, out)
         return out
 
-    def kernel_args(self) -> tuple:
-        """The arguments of ``_tile_row`` after x, before out (for compiled loops)."""
-        return (self.dims, self.low, self.scale, self.wrap, self.tiles, self.bins, self.strides,
-                self.offsets, self.per_tiling, self.bias, self.n_features)
+    def kernel_args(self) -> TileState:
+        """The arguments of ``_tile_row`` after x, before out (for row kernels:
+        :func:`tile_features`)."""
+        return TileState(self.dims, self.low, self.scale, self.wrap, self.tiles, self.bins,
+                         self.strides, self.offsets, int(self.per_tiling), bool(self.bias),
+                         int(self.n_features))
 
     def dense(self, x: np.ndarray) -> np.ndarray:
         """The binary feature vectors (B, n_features) (for tests and small problems)."""
@@ -125,9 +127,32 @@ def _tile_row(x, dims, low, scale, wrap, tiles, bins, strides, offsets, per_tili
         out[n_tilings] = n_features - 1
 
 
-@numba.njit(cache=True)
+@kernels.jit
 def _tile_rows(x, dims, low, scale, wrap, tiles, bins, strides, offsets, per_tiling, bias,
                n_features, out):  # pragma: no cover - jit
     for i in range(x.shape[0]):
         _tile_row(x[i], dims, low, scale, wrap, tiles, bins, strides, offsets, per_tiling, bias,
                   n_features, out[i])
+
+
+class TileState(NamedTuple):
+    """A tile coder's arrays as ``_tile_row`` reads them (``TileCoder.kernel_args``)."""
+
+    dims: np.ndarray
+    low: np.ndarray
+    scale: np.ndarray
+    wrap: np.ndarray
+    tiles: np.ndarray
+    bins: np.ndarray
+    strides: np.ndarray
+    offsets: np.ndarray
+    per_tiling: int
+    bias: bool
+    n_features: int
+
+
+@kernels.inline
+def tile_features(t, x, out):  # pragma: no cover - jit
+    """The active features of one row x into out (``_tile_row`` with the coder ``t``)."""
+    _tile_row(x, t.dims, t.low, t.scale, t.wrap, t.tiles, t.bins, t.strides, t.offsets,
+              t.per_tiling, t.bias, t.n_features, out)

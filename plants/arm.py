@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
-import numba
 import numpy as np
 
 from bench import kernels
@@ -77,6 +77,9 @@ class Arm:
         self._a_grav = c.M * c.g * c.l / c.J
         self._a_damp = (c.b + c.K * c.K / c.R) / c.J
         self._a_in = (c.K / c.R) / c.J
+        self._kernel = kernels.PlantKernel(
+            ArmState(self._a_grav, self._a_damp, self._a_in, float(c.u_max),
+                     self.dt / c.substeps, int(c.substeps)), _step_row)
 
     def holding_voltage(self, phi: float) -> float:
         """The u that balances gravity at rest at angle φ (Eq. (6) with ω̇ = ω = 0)."""
@@ -90,49 +93,66 @@ class Arm:
         return x0
 
     def derivative(self, phi: np.ndarray, omega: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """ω̇ of Eq. (6), elementwise."""
-        return self._a_grav * np.sin(phi) - self._a_damp * omega + self._a_in * u
+        """ω̇ of Eq. (6), elementwise (``_omega_dot``, the formula the step integrates)."""
+        return _omega_dot(np.asarray(phi, dtype=np.float64), np.asarray(omega, dtype=np.float64),
+                          np.asarray(u, dtype=np.float64), self._a_grav, self._a_damp,
+                          self._a_in)
 
     def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """One sample: saturate u, hold it, RK4 with ``substeps`` sub-steps, wrap φ."""
-        out = np.empty_like(x)
-        _rk4_rows(x, u, out, self._a_grav, self._a_damp, self._a_in, self.config.u_max,
-                  self.dt / self.config.substeps, self.config.substeps)
-        return out
+        """One sample: saturate u, hold it, RK4 with ``substeps`` sub-steps, wrap φ
+        (``_step_row`` on every row)."""
+        return kernels.step_rows(self._kernel, x, u)[0]
 
-    def compiled_kernel(self) -> kernels.Kernel | None:
-        """The compiled step of the fast trial loops (``bench.kernels``): ``_rk4_row`` with the
-        arguments ``step`` passes, or None if a subclass changes ``step``."""
-        if not kernels.unchanged(self, Arm, "step"):
+    def kernel(self) -> kernels.PlantKernel | None:
+        """The row kernel of ``step`` (``bench.kernels``), or None if a subclass changes
+        ``step``."""
+        if not kernels.unchanged(self, Arm, "step", "kernel"):
             return None
-        c = self.config
-        return kernels.Kernel("arm", np.array([self._a_grav, self._a_damp, self._a_in, c.u_max,
-                                               self.dt / c.substeps, float(c.substeps)]))
+        return self._kernel
 
 
-@numba.njit(cache=True, inline="always")
-def _rk4_row(phi, omega, u, a_grav, a_damp, a_in, u_max, h, substeps):  # pragma: no cover - jit
-    """One sample of one row: saturate u, RK4 with ``substeps`` sub-steps, wrap φ; returns
-    (φ', ω'). The plant's step and the compiled trial loops (learners/fused.py) both call it,
-    so they compute the same numbers."""
+class ArmState(NamedTuple):
+    """The arm's constants in the form its row kernel uses (Eq. (6) divided by J)."""
+
+    a_grav: float
+    """M g l / J."""
+    a_damp: float
+    """(b + K²/R) / J."""
+    a_in: float
+    """(K/R) / J."""
+    u_max: float
+    h: float
+    """The RK4 sub-step T_s / substeps."""
+    substeps: int
+
+
+@kernels.inline
+def _omega_dot(phi, omega, u, a_grav, a_damp, a_in):  # pragma: no cover - jit
+    """ω̇ of Eq. (6): (M g l sin φ − (b + K²/R) ω + (K/R) u) / J."""
+    return a_grav * np.sin(phi) - a_damp * omega + a_in * u
+
+
+@kernels.inline
+def _rk4(phi, omega, u, a_grav, a_damp, a_in, u_max, h, substeps):  # pragma: no cover - jit
+    """One sample of one row: saturate u, RK4 with ``substeps`` sub-steps of Eq. (6), wrap φ;
+    returns (φ', ω')."""
     v = min(max(u, -u_max), u_max)
     for _ in range(substeps):
         k1p = omega
-        k1w = a_grav * np.sin(phi) - a_damp * omega + a_in * v
+        k1w = _omega_dot(phi, omega, v, a_grav, a_damp, a_in)
         k2p = omega + 0.5 * h * k1w
-        k2w = a_grav * np.sin(phi + 0.5 * h * k1p) - a_damp * k2p + a_in * v
+        k2w = _omega_dot(phi + 0.5 * h * k1p, k2p, v, a_grav, a_damp, a_in)
         k3p = omega + 0.5 * h * k2w
-        k3w = a_grav * np.sin(phi + 0.5 * h * k2p) - a_damp * k3p + a_in * v
+        k3w = _omega_dot(phi + 0.5 * h * k2p, k3p, v, a_grav, a_damp, a_in)
         k4p = omega + h * k3w
-        k4w = a_grav * np.sin(phi + h * k3p) - a_damp * k4p + a_in * v
+        k4w = _omega_dot(phi + h * k3p, k4p, v, a_grav, a_damp, a_in)
         phi = phi + (h / 6.0) * (k1p + 2.0 * k2p + 2.0 * k3p + k4p)
         omega = omega + (h / 6.0) * (k1w + 2.0 * k2w + 2.0 * k3w + k4w)
     return np.pi - np.mod(np.pi - phi, 2.0 * np.pi), omega  # wrap to (-pi, pi]
 
 
-@numba.njit(cache=True)
-def _rk4_rows(x, u, out, a_grav, a_damp, a_in, u_max, h, substeps):  # pragma: no cover - jit
-    # Scalar code per row: a row's result cannot depend on the batch (no SIMD tails).
-    for i in range(x.shape[0]):
-        out[i, 0], out[i, 1] = _rk4_row(x[i, 0], x[i, 1], u[i, 0], a_grav, a_damp, a_in, u_max,
-                                        h, substeps)
+@kernels.row_kernel
+def _step_row(s, b, x, u, x_next, events):  # pragma: no cover - jit
+    """The arm's step of one row (``Arm.step``): x_next = RK4 sample of (x, u); no events."""
+    x_next[0], x_next[1] = _rk4(x[0], x[1], u[0], s.a_grav, s.a_damp, s.a_in, s.u_max, s.h,
+                                s.substeps)

@@ -44,14 +44,13 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
-import numba
 import numpy as np
 
-from bench import kernels
+from bench import draws, kernels
 from bench.errors import ConfigError, ContractError
-from bench.types import ArraySpec
+from bench.types import ArraySpec, wrap_angle_kernel
 
 STAGE2_OBSTACLES = ((0.6, 0.6), (-0.6, 0.6), (-0.6, -0.6), (0.6, -0.6))
 
@@ -178,18 +177,24 @@ class Unicycle:
         self._rngs: list[np.random.Generator] | None = None
         self._params = np.array([self.dt, c.omega_max, c.v, c.v_max, half, c.collision_distance,
                                  c.goal_radius, c.obstacle_radius, *c.start], dtype=np.float64)
+        self._pure = kernels.PlantKernel(self._state(None), _move_row, _observe,
+                                         self.event_names, self.observation_spec.size)
+        self._kernel = self._pure
 
     # ------------------------------------------------------------------ goals
 
     def bind_rngs(self, rngs: Sequence[np.random.Generator]) -> None:
         """Per-experiment generators for the goals drawn during a run; row i uses rngs[i]."""
         self._rngs = list(rngs)
+        self._kernel = kernels.PlantKernel(self._state(self._rngs), _step_events_row,
+                                           _observe, self.event_names,
+                                           self.observation_spec.size)
 
     def _draw_goal(self, rng: np.random.Generator, px: float,
                    py: float) -> tuple[float, float, float]:
         """A goal-grid point clear of the obstacles, the start pose and the robot at (px, py),
         and its distance from (px, py) (``_draw_goal_row``, which the compiled loop calls)."""
-        gx, gy, d = _draw_goal_row(rng, self._grid, self._clear, px, py,
+        gx, gy, d = _draw_goal_row(draws.addresses([rng]), 0, self._grid, self._clear, px, py,
                                    float(self.config.goal_min_distance))
         if math.isnan(gx):  # pragma: no cover - _clear has >= 2 points, each drawn w.p. 1/n^2
             raise no_goal_error()
@@ -206,109 +211,106 @@ class Unicycle:
 
     # ------------------------------------------------------------------ dynamics
 
-    def _move(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _check(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         x = np.ascontiguousarray(x, dtype=np.float64)
         u = np.ascontiguousarray(u, dtype=np.float64)
         if x.ndim != 2 or x.shape[1] != 6 or u.ndim != 2 or u.shape[0] != x.shape[0] or \
                 u.shape[1] != self.action_spec.size:
             raise ContractError(f"plant unicycle: x {x.shape}, u {u.shape}",
                                 f"pass x (B, 6) and u (B, {self.action_spec.size})")
-        out = np.empty_like(x)
-        goal = np.empty(x.shape[0])
-        collision = np.empty(x.shape[0])
-        _step_rows(x, u, out, goal, collision, self._params, self._obstacles)
-        return out, goal, collision
+        return x, u
+
+    def _state(self, rngs: Sequence[np.random.Generator] | None) -> UnicycleState:
+        c = self.config
+        return UnicycleState(
+            self._params, np.ascontiguousarray(self._obstacles), self._grid, self._clear,
+            float(c.goal_min_distance),
+            draws.addresses(rngs) if rngs else np.zeros((0, 2), dtype=np.int64),
+            float(self._half), float(c.obstacle_radius), int(self._sectors), int(c.laser_rays),
+            float(c.laser_max_range))
 
     def step(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """The next state without drawing goals: pure and RNG-free (see the module docstring)."""
-        return self._move(x, u)[0]
+        """The next state without drawing goals: pure and RNG-free (see the module docstring);
+        ``_move_row`` on every row."""
+        return kernels.step_rows(self._pure, *self._check(x, u))[0]
 
     def step_events(self, x: np.ndarray,
                     u: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """The next state (a reached goal respawned from rngs[i]) and the events of the step."""
-        out, goal, collision = self._move(x, u)
-        hits = np.flatnonzero(goal)
-        if hits.size:
-            if self._rngs is None or len(self._rngs) != x.shape[0]:
+        """The next state (a reached goal respawned from rngs[i]) and the events of the step;
+        ``_step_events_row`` on every row."""
+        x, u = self._check(x, u)
+        if self._rngs is None or len(self._rngs) != x.shape[0]:
+            out, ev = kernels.step_rows(self._pure, x, u)
+            if ev[:, 0].any():
                 raise ContractError("plant unicycle: step_events needs one generator per row",
                                     "call bind_rngs(rngs) with len(rngs) == B first")
-            for i in hits:
-                out[i, 3], out[i, 4], out[i, 5] = self._draw_goal(self._rngs[i], out[i, 0],
-                                                                  out[i, 1])
-        return out, {"goal": goal, "collision": collision}
+        else:
+            out, ev = kernels.step_rows(self._kernel, x, u)
+        return out, {name: ev[:, i].copy() for i, name in enumerate(self.event_names)}
 
     # ------------------------------------------------------------------ observations
 
     def observe(self, x: np.ndarray) -> np.ndarray:
-        """(distance, bearing) to the goal, plus the laser sectors' minimum ranges."""
-        x = np.ascontiguousarray(x, dtype=np.float64)
-        out = np.empty((x.shape[0], self.observation_spec.size))
-        _observe_rows(x, out, self._half, self._obstacles, self.config.obstacle_radius,
-                      self._sectors, self.config.laser_rays, self.config.laser_max_range)
-        return out
+        """(distance, bearing) to the goal, plus the laser sectors' minimum ranges
+        (``_observe`` on every row)."""
+        return kernels.observe_rows(self._pure, x)
 
-    def compiled_kernel(self) -> kernels.Kernel | None:
-        """The compiled step, observation and goal draw of the fast trial loop
-        (``bench.kernels``), or None if a subclass changes one of them.
-
-        The loop calls ``_step_row`` and ``_observe_row`` (as ``step_events`` and ``observe``
-        do) and, on a goal event, ``_draw_goal_row`` with the row's generator
-        (:meth:`goal_generator`), as ``step_events`` does."""
-        if not kernels.unchanged(self, Unicycle, "step", "step_events", "observe", "_move",
-                                 "_draw_goal", "draw_goal", "initial_state"):
+    def kernel(self) -> kernels.PlantKernel | None:
+        """The row kernels (``bench.kernels``) of ``step_events`` and ``observe``, with the
+        rows' goal generators (:meth:`bind_rngs`), or None if a subclass changes one of them
+        or no generators are bound."""
+        if not kernels.unchanged(self, Unicycle, "step", "step_events", "observe",
+                                 "initial_state", "kernel", "_state", "bind_rngs"):
             return None
-        c = self.config
-        return kernels.Kernel(
-            "unicycle", self._params,
-            np.array([self._sectors, c.laser_rays], dtype=np.int64), events=self.event_names,
-            extra={"obstacles": np.ascontiguousarray(self._obstacles), "half": self._half,
-                   "obstacle_radius": float(c.obstacle_radius),
-                   "laser_max_range": float(c.laser_max_range),
-                   "observation_size": self.observation_spec.size, "plant": self,
-                   "goal_grid": self._grid, "goal_clear": self._clear,
-                   "goal_min_distance": float(c.goal_min_distance)})
-
-    def goal_generator(self, row: int) -> np.random.Generator:
-        """Row ``row``'s generator of :meth:`bind_rngs` (the goals it draws)."""
-        if self._rngs is None or not 0 <= row < len(self._rngs):
-            raise ContractError("plant unicycle: step_events needs one generator per row",
-                                "call bind_rngs(rngs) with len(rngs) == B first")
-        return self._rngs[row]
+        if self._rngs is None:
+            return None
+        return self._kernel
 
     def draw_goal(self, row: int, px: float, py: float) -> tuple[float, float, float]:
         """Row ``row``'s next goal for a robot at (px, py) and its distance, as
         ``step_events`` sets them (from ``rngs[row]`` of :meth:`bind_rngs`)."""
-        return self._draw_goal(self.goal_generator(row), px, py)
+        if self._rngs is None or not 0 <= row < len(self._rngs):
+            raise ContractError("plant unicycle: step_events needs one generator per row",
+                                "call bind_rngs(rngs) with len(rngs) == B first")
+        return self._draw_goal(self._rngs[row], px, py)
 
     def distance_bearing(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Distance and bearing (robot frame, (−π, π]) to the goal, each (B,)."""
-        return distance_bearing(x)
+        """Distance and bearing (robot frame, (−π, π]) to the goal, each (B,): the first two
+        observations."""
+        obs = kernels.observe_rows(self._pure, x)
+        return obs[:, 0].copy(), obs[:, 1].copy()
 
 
-def distance_bearing(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Distance and bearing (robot frame, wrapped to (−π, π]) to the goal of unicycle states."""
-    dx = x[:, 3] - x[:, 0]
-    dy = x[:, 4] - x[:, 1]
-    bearing = np.arctan2(dy, dx) - x[:, 2]
-    return np.hypot(dx, dy), np.pi - np.mod(np.pi - bearing, 2.0 * np.pi)
+class UnicycleState(NamedTuple):
+    """What the unicycle's row kernels read: ``params`` (dt, ω_max, v, v_max, half the arena,
+    collision distance, goal radius, obstacle radius, start pose), the obstacles, the goal
+    grid and its clear points, and the rows' goal generators (``bench.draws.addresses``; the
+    plant keeps the generators)."""
+
+    params: np.ndarray
+    obstacles: np.ndarray
+    grid: np.ndarray
+    clear: np.ndarray
+    goal_min_distance: float
+    generators: np.ndarray
+    half: float
+    obstacle_radius: float
+    sectors: int
+    rays: int
+    max_range: float
 
 
-def no_goal_error() -> ContractError:
-    return ContractError("plant unicycle: no free goal position found",
-                         "check goal_range and goal_min_distance")
-
-
-@numba.njit(cache=True)
-def _draw_goal_row(rng, grid, clear, px, py, min_d):  # pragma: no cover - jit
-    """A goal for a robot at (px, py) from generator ``rng``: grid points (grid[i], grid[j])
-    with i, j uniform (``rng.integers``, numba's is numpy's draw for draw), until one is
-    ``clear`` and at least ``min_d`` from (px, py); returns (gx, gy, distance), NaNs after
-    100000 draws. The distance is libm's hypot (numba's ``math.hypot`` and numpy's
+@kernels.row_kernel
+def _draw_goal_row(generators, b, grid, clear, px, py, min_d):  # pragma: no cover - jit
+    """A goal for a robot at (px, py) from row b's generator: grid points (grid[i], grid[j])
+    with i, j uniform (``integers(0, n)``, numpy's draw for draw: ``bench.draws``), until
+    one is ``clear`` and at least ``min_d`` from (px, py); returns (gx, gy, distance), NaNs
+    after 100000 draws. The distance is libm's hypot (numba's ``math.hypot`` and numpy's
     ``np.hypot``; Python's ``math.hypot`` rounds differently in some cases)."""
     n = grid.shape[0]
     for _ in range(100000):
-        i = rng.integers(0, n)
-        j = rng.integers(0, n)
+        i = draws.integers(generators, b, n)
+        j = draws.integers(generators, b, n)
         if clear[i, j]:
             gx = grid[i]
             gy = grid[j]
@@ -318,15 +320,10 @@ def _draw_goal_row(rng, grid, clear, px, py, min_d):  # pragma: no cover - jit
     return np.nan, np.nan, np.nan
 
 
-@numba.njit(cache=True)
-def _wrap(a):  # pragma: no cover - jit
-    return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
-
-
 @kernels.row_kernel
 def _step_row(x, u, out, p, obstacles):  # pragma: no cover - jit
-    """One row of ``_step_rows``: writes the next state, returns (goal, collision) as 0/1.
-    The plant's step and the compiled trial loop (learners/fused_nav.py) both call it."""
+    """The unicycle's motion of one row: writes the next state, returns (goal, collision) as
+    0/1 (a reached goal not yet respawned)."""
     dt, w_max, v_fixed, v_max, half, coll_d, goal_r, obs_r = p[0], p[1], p[2], p[3], p[4], \
         p[5], p[6], p[7]
     sx, sy, st = p[8], p[9], p[10]
@@ -342,7 +339,7 @@ def _step_row(x, u, out, p, obstacles):  # pragma: no cover - jit
     chord = v * dt * sinc
     nx = x[0] + chord * math.cos(th + h)
     ny = x[1] + chord * math.sin(th + h)
-    nth = _wrap(th + w * dt)
+    nth = wrap_angle_kernel(th + w * dt)
     gx, gy, d0 = x[3], x[4], x[5]
     hit = half - abs(nx) < coll_d or half - abs(ny) < coll_d
     for k in range(obstacles.shape[0]):
@@ -363,10 +360,25 @@ def _step_row(x, u, out, p, obstacles):  # pragma: no cover - jit
     return (1.0 if reached else 0.0), (1.0 if hit else 0.0)
 
 
-@numba.njit(cache=True)
-def _step_rows(x, u, out, goal, collision, p, obstacles):  # pragma: no cover - jit
-    for i in range(x.shape[0]):
-        goal[i], collision[i] = _step_row(x[i], u[i], out[i], p, obstacles)
+@kernels.row_kernel
+def _move_row(s, b, x, u, x_next, events):  # pragma: no cover - jit
+    """``Unicycle.step`` of one row: the motion and the events, without a new goal."""
+    events[0], events[1] = _step_row(x, u, x_next, s.params, s.obstacles)
+
+
+@kernels.row_kernel
+def _step_events_row(s, b, x, u, x_next, events):  # pragma: no cover - jit
+    """``Unicycle.step_events`` of one row: the motion and the events; a reached goal is
+    respawned from row b's generator (``_draw_goal_row``; NaN if none was found)."""
+    goal, collision = _step_row(x, u, x_next, s.params, s.obstacles)
+    events[0] = goal
+    events[1] = collision
+    if goal != 0.0:
+        gx, gy, gd = _draw_goal_row(s.generators, b, s.grid, s.clear, x_next[0], x_next[1],
+                                    s.goal_min_distance)
+        x_next[3] = gx
+        x_next[4] = gy
+        x_next[5] = gd
 
 
 @kernels.row_kernel
@@ -397,12 +409,9 @@ def _ray(px, py, c, s, half, obstacles, obs_r, max_range):  # pragma: no cover -
 
 @kernels.row_kernel
 def _observe_row(x, out, half, obstacles, obs_r, sectors, rays, max_range):  # pragma: no cover
-    """One row of ``_observe_rows`` (the plant's observe and the compiled loop call it)."""
+    """The observation of one row: distance and bearing to the goal, laser sectors."""
     per = rays // sectors if sectors > 0 else 1
-    dx = x[3] - x[0]
-    dy = x[4] - x[1]
-    out[0] = math.hypot(dx, dy)
-    out[1] = _wrap(math.atan2(dy, dx) - x[2])
+    out[0], out[1] = distance_bearing_row(x)
     for k in range(sectors):
         out[2 + k] = max_range
     for r in range(rays if sectors > 0 else 0):
@@ -414,7 +423,17 @@ def _observe_row(x, out, half, obstacles, obs_r, sectors, rays, max_range):  # p
             out[2 + k] = d
 
 
-@numba.njit(cache=True)
-def _observe_rows(x, out, half, obstacles, obs_r, sectors, rays, max_range):  # pragma: no cover
-    for i in range(x.shape[0]):
-        _observe_row(x[i], out[i], half, obstacles, obs_r, sectors, rays, max_range)
+@kernels.row_kernel
+def _observe(s, b, x, obs):  # pragma: no cover - jit
+    """``Unicycle.observe`` of one row."""
+    _observe_row(x, obs, s.half, s.obstacles, s.obstacle_radius, s.sectors, s.rays,
+                 s.max_range)
+
+
+@kernels.inline
+def distance_bearing_row(x):  # pragma: no cover - jit
+    """Distance and bearing (robot frame, wrapped to (−π, π]) to the goal of one state row
+    (the first two observations; the navigation rewards use it too)."""
+    dx = x[3] - x[0]
+    dy = x[4] - x[1]
+    return math.hypot(dx, dy), wrap_angle_kernel(math.atan2(dy, dx) - x[2])

@@ -14,17 +14,13 @@ code used x_k (``state = "current"``), kept as an option for the ablation.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
-import numba
 import numpy as np
 
 from bench import kernels
 from bench.errors import ConfigError
-from bench.types import ArraySpec, wrap_angle
-
-SHAPES = {"quadratic": 0, "absolute": 1, "sqrt": 2}
-"""Kernel codes of the shapes (``_setpoint_row``)."""
+from bench.types import ArraySpec, wrap_angle_kernel
 
 
 @dataclass(frozen=True)
@@ -43,7 +39,24 @@ class SetPointConfig:
             raise ConfigError("reward: weights q and p must be >= 0", "use non-negative weights")
 
 
+class SetPointState(NamedTuple):
+    """What ``_setpoint_row`` reads: the shape of the reward (a scalar function, through its
+    address) and its numbers."""
+
+    shape: kernels.Fn
+    target: np.ndarray
+    q: np.ndarray
+    p: np.ndarray
+    wrap: np.ndarray
+    use_next: bool
+    any_p: bool
+
+
 class _SetPoint:
+    """A set-point reward ρ = −Σ_i q_i shape(e_i) − u^T P u with e = x^d − x; a subclass gives
+    ``shape``, the scalar function of one error component (plain Python that numba compiles:
+    it is the formula both the batched calls and the compiled trial loop run)."""
+
     Config = SetPointConfig
     VERSION = "1"
 
@@ -57,61 +70,47 @@ class _SetPoint:
                                   f"plant has {size}", f"give {size} values for {name}")
         self.config = config
         self.state_names = state_spec.names
-        self._target = np.asarray(config.target, dtype=np.float64)
-        self._q = np.asarray(config.q, dtype=np.float64)
-        self._p = np.asarray(config.p, dtype=np.float64)
-        self._wrap = np.asarray(state_spec.wrap, dtype=bool)
-        self._use_next = config.state == "next"
+        p = np.asarray(config.p, dtype=np.float64)
+        self._kernel = kernels.RewardKernel(
+            SetPointState(kernels.Fn(type(self).shape, kernels.SCALAR),
+                          np.asarray(config.target, dtype=np.float64),
+                          np.asarray(config.q, dtype=np.float64), p,
+                          np.asarray(state_spec.wrap, dtype=np.bool_), config.state == "next",
+                          bool(p.any())),
+            _setpoint_row, parts=n + 1, components=(*self.state_names, "action"),
+            gradient=_setpoint_gradient)
 
     name = "?"
 
-    def error(self, x: np.ndarray, x_next: np.ndarray) -> np.ndarray:
-        """e = x^d − x of the state the reward sees, angle columns wrapped."""
-        e = self._target - (x_next if self._use_next else x)
-        if self._wrap.any():
-            e[:, self._wrap] = wrap_angle(e[:, self._wrap])
-        return e
-
-    def shape(self, e: np.ndarray) -> np.ndarray:
+    @staticmethod
+    def shape(e: float) -> float:
         raise NotImplementedError
+
+    def _rows(self, x, u, x_next, events) -> tuple[np.ndarray, np.ndarray]:
+        return kernels.reward_rows(self._kernel, x, u, x_next, np.zeros((len(x), 0)))
 
     def components(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray,
                    events: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
         """Per-state-component terms (Eq. (8): the position and velocity parts) and the action
         term; they sum to the reward."""
-        terms = -self._q * self.shape(self.error(x, x_next))
-        parts = {name: terms[:, i] for i, name in enumerate(self.state_names)}
-        parts["action"] = -np.sum(self._p * u * u, axis=1)
-        return parts
+        parts = self._rows(x, u, x_next, events)[1]
+        return {name: parts[:, i] for i, name in enumerate(self._kernel.components)}
 
     def __call__(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray,
                  events: dict[str, np.ndarray] | None = None) -> np.ndarray:
-        r = -np.sum(self._q * self.shape(self.error(x, x_next)), axis=1)
-        if self._p.any():
-            r = r - np.sum(self._p * u * u, axis=1)
-        return r
+        return self._rows(x, u, x_next, events)[0]
 
     def action_gradient(self, u: np.ndarray) -> np.ndarray:
         """∂ρ/∂u = −2 P u (zero when P = 0)."""
-        return -2.0 * self._p * u
+        return kernels.gradient_rows(self._kernel, u)
 
-    def compiled_kernel(self) -> kernels.Kernel | None:
-        """``_setpoint_row``'s parameters (``bench.kernels``), or None where it would not give
-        the same numbers: a subclass that changes a formula, or more than two state or one
-        action columns (numpy's row sums of three or more terms start from 0 and may add in
-        another order than a plain loop)."""
-        if type(self).name not in SHAPES or not kernels.unchanged(
-                self, _SetPoint, "error", "components", "__call__", "action_gradient") \
-                or type(self).shape is not _built_in_shape(type(self)):
+    def kernel(self) -> kernels.RewardKernel | None:
+        """The row kernels of this reward (``bench.kernels``), or None for a subclass that
+        computes by other code than ``shape``."""
+        if not kernels.unchanged(self, _SetPoint, "components", "__call__", "action_gradient",
+                                 "_rows", "kernel"):
             return None
-        n, m = self._q.size, self._p.size
-        if n > 2 or m > 1:
-            return None
-        params = np.concatenate((self._target, self._q, self._p))
-        flags = np.array([SHAPES[type(self).name], int(self._use_next), int(self._p.any()),
-                          *self._wrap.astype(np.int64)], dtype=np.int64)
-        return kernels.Kernel("setpoint", params, flags,
-                              components=(*self.state_names, "action"))
+        return self._kernel
 
 
 class Quadratic(_SetPoint):
@@ -119,7 +118,9 @@ class Quadratic(_SetPoint):
 
     name = "quadratic"
 
-    def shape(self, e: np.ndarray) -> np.ndarray:
+    @staticmethod
+    def shape(e: float) -> float:
+        """e², the quadratic form of Eq. (3) for a diagonal Q."""
         return e * e
 
 
@@ -128,8 +129,10 @@ class Absolute(_SetPoint):
 
     name = "absolute"
 
-    def shape(self, e: np.ndarray) -> np.ndarray:
-        return np.abs(e)
+    @staticmethod
+    def shape(e: float) -> float:
+        """|e|, Eq. (10)."""
+        return abs(e)
 
 
 class SquareRoot(_SetPoint):
@@ -137,70 +140,41 @@ class SquareRoot(_SetPoint):
 
     name = "sqrt"
 
-    def shape(self, e: np.ndarray) -> np.ndarray:
-        return np.sqrt(np.abs(e))
-
-
-_SHAPE_CLASSES = {"quadratic": "Quadratic", "absolute": "Absolute", "sqrt": "SquareRoot"}
-"""The classes whose ``shape`` ``_setpoint_row`` computes, by name: naming the classes here
-(not the class objects) keeps each reward's code fingerprint (``bench.fingerprint``) to its own
-class, so an edit of one formula recomputes only the cells that use it."""
-
-
-def _built_in_shape(cls: type):
-    """The ``shape`` of the built-in class behind ``cls`` (its own or a base's), or None."""
-    want = _SHAPE_CLASSES.get(getattr(cls, "name", None))
-    for c in cls.__mro__:
-        if c.__module__ == __name__ and c.__qualname__ == want:
-            return vars(c)["shape"]
-    return None
-
-
-@numba.njit(cache=True, inline="always")
-def _wrap(a):  # pragma: no cover - jit
-    """``bench.types.wrap_angle`` of one value (numba's np.mod is numpy's remainder)."""
-    return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+    @staticmethod
+    def shape(e: float) -> float:
+        """√|e|, Eq. (11)."""
+        return np.sqrt(abs(e))
 
 
 @kernels.row_kernel
-def _setpoint_row(params, flags, x, u, x_next, parts):  # pragma: no cover - jit
-    """One row of ``_SetPoint.__call__`` and ``components`` with the kernel's parameters
-    (target, q, p; flags: shape, state, P ≠ 0, wrap per state): writes the components
-    (−q_i·shape(e_i) per state, then −Σ p u²) into ``parts`` and returns the reward, by the
-    numpy code's operations in its order: r = −(q_0 s_0 + q_1 s_1) [− p u u]."""
+def _setpoint_row(s, b, x, u, x_next, events, parts):  # pragma: no cover - jit
+    """One row of a set-point reward: the components −q_i·shape(e_i) per state, then
+    −Σ_j p_j u_j², into ``parts``; returns r = −(q_0 s_0 + q_1 s_1 + …) [− Σ p u²], the terms
+    summed left to right. e = x^d − x of the state the reward sees, angles wrapped."""
     n = x.shape[0]
     m = u.shape[0]
-    shape = flags[0]
-    use_next = flags[1] != 0
-    any_p = flags[2] != 0
     total = 0.0
     for i in range(n):
-        e = params[i] - (x_next[i] if use_next else x[i])
-        if flags[3 + i] != 0:
-            e = _wrap(e)
-        if shape == 0:
-            s = e * e
-        elif shape == 1:
-            s = np.abs(e)
-        else:
-            s = np.sqrt(np.abs(e))
-        q = params[n + i]
-        parts[i] = (-q) * s
-        total = q * s if i == 0 else total + q * s
+        e = s.target[i] - (x_next[i] if s.use_next else x[i])
+        if s.wrap[i]:
+            e = wrap_angle_kernel(e)
+        v = s.shape(e)
+        q = s.q[i]
+        parts[i] = (-q) * v
+        total = q * v if i == 0 else total + q * v
     r = -total
     act = 0.0
     for j in range(m):
-        p = params[2 * n + j]
-        t = p * u[j] * u[j]
+        t = s.p[j] * u[j] * u[j]
         act = t if j == 0 else act + t
     parts[n] = -act
-    if any_p:
+    if s.any_p:
         r = r - act
     return r
 
 
 @kernels.row_kernel
-def _setpoint_action_gradient(params, n, u, out):  # pragma: no cover - jit
-    """``_SetPoint.action_gradient`` of one row: ∂ρ/∂u_j = (−2 p_j) u_j."""
+def _setpoint_gradient(s, b, u, out):  # pragma: no cover - jit
+    """∂ρ/∂u_j = (−2 p_j) u_j of one row."""
     for j in range(u.shape[0]):
-        out[j] = (-2.0 * params[2 * n + j]) * u[j]
+        out[j] = (-2.0 * s.p[j]) * u[j]

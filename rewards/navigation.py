@@ -36,125 +36,37 @@ They read the plant's state columns (x, y, theta, goal_x, goal_y, goal_d0) and i
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
-import numba
 import numpy as np
 
 from bench import kernels
 from bench.errors import ConfigError, ContractError
-from bench.types import ArraySpec
+from bench.types import ArraySpec, clip_kernel
+from plants.unicycle import distance_bearing_row
 
 STATE_NAMES = ("x", "y", "theta", "goal_x", "goal_y", "goal_d0")
 EVENTS = ("goal", "collision")
 
 
-def _distance_bearing(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Distance and bearing (robot frame, (−π, π]) to the goal, each (B,)."""
-    x = np.ascontiguousarray(x, dtype=np.float64)
-    d = np.empty(x.shape[0])
-    b = np.empty(x.shape[0])
-    _distance_bearing_rows(x, d, b)
-    return d, b
+class NavRewardState(NamedTuple):
+    """A navigation reward's numbers (``kernel_params``) as its row kernel reads them."""
 
-
-@kernels.row_kernel
-def _distance_bearing_row(x):  # pragma: no cover - jit
-    """Distance and bearing (robot frame, (−π, π]) to the goal of one state row."""
-    dx = x[3] - x[0]
-    dy = x[4] - x[1]
-    return math.hypot(dx, dy), np.pi - np.mod(np.pi - (math.atan2(dy, dx) - x[2]), 2.0 * np.pi)
-
-
-@numba.njit(cache=True)
-def _distance_bearing_rows(x, d, b):  # pragma: no cover - jit
-    for i in range(x.shape[0]):
-        d[i], b[i] = _distance_bearing_row(x[i])
-
-
-SPARSE, SHAPED, ROBOTIS = 0, 1, 2
-"""Kernel codes of the rewards (``_nav_parts``)."""
-
-
-@numba.njit(cache=True, inline="always")
-def _clip(v, lo, hi):  # pragma: no cover - jit
-    """numpy's clip of one float: NaN stays NaN, else max(v, lo) then min(·, hi)."""
-    if v != v:
-        return v
-    w = v if v > lo else lo
-    return w if w < hi else hi
-
-
-@kernels.row_kernel
-def _robotis_row(p, x_next, omega, goal, collision, out):  # pragma: no cover - jit
-    """The ROBOTIS parts of one row (module docstring) into out (heading_distance, goal,
-    collision); p = (scale, goal_reward, collision_reward, yaw_gain, round_yaw,
-    min_goal_distance, omega_max). The numpy formulas' operations in their order; 2^x is
-    libm's exp2 (numpy's SIMD exp2 is another function, see ``Robotis.VERSION``)."""
-    d, heading = _distance_bearing_row(x_next)
-    _robotis_parts(p, x_next, omega, goal, collision, out, d, heading)
-
-
-@kernels.row_kernel
-def _robotis_parts(p, x_next, omega, goal, collision, out, d, heading):  # pragma: no cover
-    """``_robotis_row`` given (d, heading) = ``_distance_bearing_row(x_next)``."""
-    scale, goal_reward, collision_reward, yaw_gain = p[0], p[1], p[2], p[3]
-    round_yaw, min_d, om = p[4] != 0.0, p[5], p[6]
-    a = 2.0 - 2.0 * _clip(omega, -om, om) / om
-    angle = -np.pi / 4 + heading + (np.pi / 8) * a + np.pi / 2
-    f = 0.25 + np.mod(0.5 * angle, 2 * np.pi) / np.pi
-    frac = f - np.trunc(f) if np.isfinite(f) else (f if f != f else 0.0)  # np.modf(f)[0], f ≥ 0
-    yaw = yaw_gain * (1.0 - 4.0 * np.abs(0.5 - frac))
-    if round_yaw:
-        yaw = np.round(yaw, 2)
-    d0 = np.maximum(x_next[5], min_d)
-    product = yaw * np.exp2(d / d0)
-    event = (goal > 0) or (collision > 0)
-    out[0] = scale * (0.0 if event else product)
-    out[1] = scale * goal_reward * (0.0 if collision > 0 else goal)
-    out[2] = scale * collision_reward * collision
-
-
-@numba.njit(cache=True)
-def _robotis_rows(p, x_next, omega, goal, collision, out):  # pragma: no cover - jit
-    for i in range(x_next.shape[0]):
-        _robotis_row(p, x_next[i], omega[i], goal[i], collision[i], out[:, i])
-
-
-@kernels.row_kernel
-def _nav_parts(kind, p, x_next, u, goal, collision, parts, d0, b0, d1,
-               b1):  # pragma: no cover - jit
-    """One row of the reward ``kind`` (SPARSE, SHAPED, ROBOTIS): its parts into ``parts``
-    in ``terms``' order, returns their sum from 0 in that order (``__call__``), given the
-    distance and bearing to the goal of x (d0, b0; SHAPED) and of x_next (d1, b1; SHAPED,
-    ROBOTIS) as ``_distance_bearing_row`` gives them: the compiled trial loop passes the
-    plant's observations, the same formulas of the same states."""
-    if kind == ROBOTIS:
-        _robotis_parts(p, x_next, u[0], goal, collision, parts, d1, b1)
-        n = 3
-    else:
-        parts[0] = p[0] * goal
-        parts[1] = p[1] * collision
-        n = 2
-        if kind == SHAPED:
-            phi1 = -p[2] * d1 - p[3] * np.abs(b1) / np.pi
-            phi0 = -p[2] * d0 - p[3] * np.abs(b0) / np.pi
-            parts[2] = p[4] * phi1 - phi0
-            n = 3
-    total = 0.0
-    for i in range(n):
-        total = total + parts[i]
-    return total
+    p: np.ndarray
 
 
 class _NavReward:
-    """Common part: the state layout check, the events and the sum of the parts."""
+    """Common part: the state layout check, the events and the sum of the parts; a subclass
+    gives its row kernel (``_row``), its parameters and the names of its parts."""
 
     TEST_PLANT = "unicycle"
     """The plant the contract checker drives this reward with (it needs a navigation state)."""
     VERSION = "1"
     name = "?"
+    PARTS: tuple[str, ...] = ()
+    """The names of the additive parts the row kernel writes, in order."""
+    _row: object = None
 
     def __init__(self, config, state_spec: ArraySpec, action_spec: ArraySpec) -> None:
         if tuple(state_spec.names[:6]) != STATE_NAMES:
@@ -163,30 +75,30 @@ class _NavReward:
                               'use plant "unicycle"')
         self.config = config
         self._omega_max = float(action_spec.high[0])
+        self._kernel = kernels.RewardKernel(NavRewardState(self.kernel_params()),
+                                            type(self)._row, parts=len(self.PARTS),
+                                            events=EVENTS)
 
-    def _events(self, events: dict[str, np.ndarray] | None, batch: int) -> tuple[np.ndarray, ...]:
+    def _events(self, events: dict[str, np.ndarray] | None, batch: int) -> np.ndarray:
         if not events or any(name not in events for name in EVENTS):
             raise ContractError(f"reward {self.name} needs the plant's events 'goal' and "
                                 "'collision'", "call it with the events of plant.step_events")
-        out = []
         for name in EVENTS:
-            e = np.asarray(events[name], dtype=np.float64)
+            e = np.asarray(events[name])
             if e.shape != (batch,):
                 raise ContractError(f"reward {self.name}: event {name} has shape {e.shape}",
                                     f"give ({batch},) arrays")
-            out.append(e)
-        return tuple(out)
+        return kernels.events_array(events, EVENTS, batch)
 
-    def parts(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray,
-              goal: np.ndarray, collision: np.ndarray) -> dict[str, np.ndarray]:
-        raise NotImplementedError
+    def _rows(self, x, u, x_next, events) -> tuple[np.ndarray, np.ndarray]:
+        return kernels.reward_rows(self._kernel, x, u, x_next, self._events(events, len(x)))
 
     def terms(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray,
               events: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
         """The additive parts of the reward (e.g. goal, collision, shaping), each (B,); they
         sum to the reward."""
-        goal, collision = self._events(events, x.shape[0])
-        return self.parts(x, u, x_next, goal, collision)
+        parts = self._rows(x, u, x_next, events)[1]
+        return {name: parts[:, i].copy() for i, name in enumerate(self.PARTS)}
 
     def components(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray,
                    events: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
@@ -201,35 +113,96 @@ class _NavReward:
 
     def __call__(self, x: np.ndarray, u: np.ndarray, x_next: np.ndarray,
                  events: dict[str, np.ndarray] | None = None) -> np.ndarray:
-        parts = self.terms(x, u, x_next, events)
-        total = np.zeros(x.shape[0])
-        for v in parts.values():
-            total = total + v
-        return total
+        """The sum of the parts, from 0 in their order."""
+        return self._rows(x, u, x_next, events)[0]
 
     def action_gradient(self, u: np.ndarray) -> np.ndarray:
         """Not defined for event rewards: zero (no model-based learner uses them)."""
         return np.zeros_like(u)
 
-    KIND = -1
-    """``_nav_parts``'s code of this reward."""
-
     def kernel_params(self) -> np.ndarray:
         raise NotImplementedError
 
-    def compiled_kernel(self) -> kernels.Kernel | None:
-        """``_nav_parts``'s parameters (``bench.kernels``), or None for a subclass that changes
-        a formula. No components are stored (``components`` is empty)."""
-        base = next((c for c in type(self).__mro__
-                     if c.__module__ == __name__ and c.__qualname__ in _KERNEL_CLASSES), None)
-        if base is None or not kernels.unchanged(self, base, "parts", "terms", "components",
-                                                 "__call__", "_events", "kernel_params",
-                                                 *base._kernel_methods):
+    def kernel(self) -> kernels.RewardKernel | None:
+        """The row kernel of this reward (``bench.kernels``), or None for a subclass that
+        computes by other code. No components are stored (``components`` is empty)."""
+        if not kernels.unchanged(self, _NavReward, "terms", "components", "__call__",
+                                 "_events", "_rows", "kernel"):
             return None
-        return kernels.Kernel("navigation", self.kernel_params(),
-                              np.array([self.KIND], dtype=np.int64))
+        return self._kernel
 
-    _kernel_methods: tuple[str, ...] = ()
+
+@kernels.inline
+def _parts_sum(parts, n):  # pragma: no cover - jit
+    """The parts' sum from 0, in their order."""
+    total = 0.0
+    for i in range(n):
+        total = total + parts[i]
+    return total
+
+
+@kernels.inline
+def _event_parts(p, events, parts):  # pragma: no cover - jit
+    """The sparse reward's parts: goal_reward · goal, collision_reward · collision."""
+    parts[0] = p[0] * events[0]
+    parts[1] = p[1] * events[1]
+
+
+@kernels.row_kernel
+def _sparse_row(s, b, x, u, x_next, events, parts):  # pragma: no cover - jit
+    """r = goal_reward · goal + collision_reward · collision."""
+    _event_parts(s.p, events, parts)
+    return _parts_sum(parts, 2)
+
+
+@kernels.inline
+def _potential(p, x):  # pragma: no cover - jit
+    """Φ(s) = −k_d · distance − k_ψ · |bearing| / π of one state row."""
+    d, bearing = distance_bearing_row(x)
+    return -p[2] * d - p[3] * np.abs(bearing) / np.pi
+
+
+@kernels.row_kernel
+def _shaped_row(s, b, x, u, x_next, events, parts):  # pragma: no cover - jit
+    """sparse + γ Φ(s') − Φ(s)."""
+    _event_parts(s.p, events, parts)
+    phi1 = _potential(s.p, x_next)
+    phi0 = _potential(s.p, x)
+    parts[2] = s.p[4] * phi1 - phi0
+    return _parts_sum(parts, 3)
+
+
+@kernels.jit
+def _potential_rows(p, x, out):  # pragma: no cover - jit
+    for b in range(x.shape[0]):
+        out[b] = _potential(p, x[b])
+
+
+@kernels.row_kernel
+def _robotis_row(s, b, x, u, x_next, events, parts):  # pragma: no cover - jit
+    """The ROBOTIS parts (heading_distance, goal, collision) of one row (module docstring);
+    p = (scale, goal_reward, collision_reward, yaw_gain, round_yaw, min_goal_distance,
+    omega_max). 2^x is libm's exp2 (numpy's SIMD exp2 is another function, see
+    ``Robotis.VERSION``)."""
+    p = s.p
+    d, heading = distance_bearing_row(x_next)
+    goal, collision = events[0], events[1]
+    scale, goal_reward, collision_reward, yaw_gain = p[0], p[1], p[2], p[3]
+    round_yaw, min_d, om = p[4] != 0.0, p[5], p[6]
+    a = 2.0 - 2.0 * clip_kernel(u[0], -om, om) / om
+    angle = -np.pi / 4 + heading + (np.pi / 8) * a + np.pi / 2
+    f = 0.25 + np.mod(0.5 * angle, 2 * np.pi) / np.pi
+    frac = f - np.trunc(f) if np.isfinite(f) else (f if f != f else 0.0)  # np.modf(f)[0], f ≥ 0
+    yaw = yaw_gain * (1.0 - 4.0 * np.abs(0.5 - frac))
+    if round_yaw:
+        yaw = np.round(yaw, 2)
+    d0 = np.maximum(x_next[5], min_d)
+    product = yaw * np.exp2(d / d0)
+    event = (goal > 0) or (collision > 0)
+    parts[0] = scale * (0.0 if event else product)
+    parts[1] = scale * goal_reward * (0.0 if collision > 0 else goal)
+    parts[2] = scale * collision_reward * collision
+    return _parts_sum(parts, 3)
 
 
 @dataclass(frozen=True)
@@ -245,14 +218,11 @@ class Sparse(_NavReward):
 
     Config = SparseConfig
     name = "sparse"
-    KIND = SPARSE
+    PARTS = ("goal", "collision")
+    _row = _sparse_row
 
     def kernel_params(self) -> np.ndarray:
         return np.array([self.config.goal_reward, self.config.collision_reward])
-
-    def parts(self, x, u, x_next, goal, collision):
-        c = self.config
-        return {"goal": c.goal_reward * goal, "collision": c.collision_reward * collision}
 
 
 @dataclass(frozen=True)
@@ -281,8 +251,8 @@ class Shaped(_NavReward):
 
     Config = ShapedConfig
     name = "shaped"
-    KIND = SHAPED
-    _kernel_methods = ("potential",)
+    PARTS = ("goal", "collision", "shaping")
+    _row = _shaped_row
 
     def kernel_params(self) -> np.ndarray:
         c = self.config
@@ -290,13 +260,10 @@ class Shaped(_NavReward):
 
     def potential(self, x: np.ndarray) -> np.ndarray:
         """Φ(s) = −k_d · distance − k_ψ · |bearing| / π, (B,)."""
-        d, b = _distance_bearing(x)
-        return -self.config.k_d * d - self.config.k_psi * np.abs(b) / np.pi
-
-    def parts(self, x, u, x_next, goal, collision):
-        c = self.config
-        return {"goal": c.goal_reward * goal, "collision": c.collision_reward * collision,
-                "shaping": c.gamma * self.potential(x_next) - self.potential(x)}
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        out = np.empty(x.shape[0])
+        _potential_rows(self._kernel.state.p, x, out)
+        return out
 
 
 @dataclass(frozen=True)
@@ -324,8 +291,6 @@ class RobotisConfig:
 class Robotis(_NavReward):
     """The heading × distance reward of the ROBOTIS TurtleBot3 DQN example (module docstring).
 
-    The parts are computed by the compiled ``_robotis_row`` (its ``_robotis_parts`` also in the
-    compiled trial loop):
     numpy's ``exp2`` is a SIMD function of its own on AVX-512 machines (it differs from libm's
     in the last bit for about 6 % of arguments, and from one CPU to another), which compiled
     code cannot reproduce; version 2 uses libm's ``exp2`` everywhere (version 1 used numpy's).
@@ -334,30 +299,10 @@ class Robotis(_NavReward):
     Config = RobotisConfig
     VERSION = "2"
     name = "robotis"
-    KIND = ROBOTIS
-    _kernel_methods = ("yaw_reward",)
+    PARTS = ("heading_distance", "goal", "collision")
+    _row = _robotis_row
 
     def kernel_params(self) -> np.ndarray:
         c = self.config
         return np.array([c.scale, c.goal_reward, c.collision_reward, c.yaw_gain,
                          1.0 if c.round_yaw else 0.0, c.min_goal_distance, self._omega_max])
-
-    def yaw_reward(self, heading: np.ndarray, omega: np.ndarray) -> np.ndarray:
-        """The original's yaw term for a (continuous) action index a = 2 − 2ω/ω_max."""
-        a = 2.0 - 2.0 * np.clip(omega, -self._omega_max, self._omega_max) / self._omega_max
-        angle = -np.pi / 4 + heading + (np.pi / 8) * a + np.pi / 2
-        return 1.0 - 4.0 * np.abs(0.5 - np.modf(0.25 + np.mod(0.5 * angle, 2 * np.pi) / np.pi)[0])
-
-    def parts(self, x, u, x_next, goal, collision):
-        x_next = np.ascontiguousarray(x_next, dtype=np.float64)
-        out = np.empty((3, x_next.shape[0]))
-        _robotis_rows(self.kernel_params(), x_next,
-                      np.ascontiguousarray(u[:, 0], dtype=np.float64),
-                      np.ascontiguousarray(goal, dtype=np.float64),
-                      np.ascontiguousarray(collision, dtype=np.float64), out)
-        return {"heading_distance": out[0], "goal": out[1], "collision": out[2]}
-
-
-_KERNEL_CLASSES = ("Sparse", "Shaped", "Robotis")
-"""The classes ``_nav_parts`` computes, by name (not the class objects: each reward's code
-fingerprint, ``bench.fingerprint``, then covers its own class only)."""

@@ -14,6 +14,8 @@ LONGEST_FIRST = (
     "tests/reports/test_report_navigation.py",
     "tests/reports/test_report_nightly.py",
     "tests/harness/test_fused.py",
+    "tests/harness/test_edit_in_place_arm.py",
+    "tests/harness/test_edit_in_place_navigation.py",
     "tests/claims/test_engel2014_claims.py",
     "tests/faults/test_storage.py",
     "tests/harness/test_dask.py",

@@ -172,18 +172,6 @@ def test_environment_switch(monkeypatch):
     assert kernels.enabled(None) and not kernels.enabled(False)
 
 
-def test_source_digest_follows_the_sources(tmp_path, monkeypatch):
-    """The compiled loop's cache key includes this digest (in its closure), so editing a
-    kernel in another file recompiles it instead of loading stale code."""
-    from learners import fused
-    assert fused.ac_row.py_func.__closure__ is not None
-    captured = [c.cell_contents for c in fused.ac_row.py_func.__closure__]
-    assert fused._DEPS in captured
-    a = kernels.source_digest("learners.llr", "plants.arm")
-    assert a == kernels.source_digest("learners.llr", "plants.arm")
-    assert a != kernels.source_digest("learners.llr", "rewards.arm")
-
-
 def _project_modules():
     import importlib
     import pkgutil
@@ -194,11 +182,12 @@ def _project_modules():
 
 
 @pytest.mark.parametrize("module", sorted(_project_modules()))
-def test_no_separately_cached_kernel_calls_another_files_kernels(module):
+def test_a_cached_kernel_names_the_sources_it_calls_from_other_files(module):
     """numba renews a cached function when its own file changes, not when a kernel it calls
-    from another file does, and a cached caller keeps its copy of that kernel's code: such a
-    caller is inlined (``inline="always"``: compiled into the digest-keyed loop), not cached,
-    or a trial loop whose closure holds its sources' digest (``kernels.source_digest``)."""
+    from another file does (the cached caller keeps that code): a kernel module that can
+    reach other files' kernels carries their sources' digest in its cached names
+    (``kernels.jit``), computed at import; recomputed now, it must be the same (a kernel
+    module imported later than the kernel was compiled would be missing from it)."""
     import importlib
 
     from numba.core.caching import NullCache
@@ -207,15 +196,58 @@ def test_no_separately_cached_kernel_calls_another_files_kernels(module):
     for name, f in vars(mod).items():
         if not isinstance(f, CPUDispatcher) or f.py_func.__module__ != module:
             continue
-        if f.targetoptions.get("inline") == "always" or isinstance(f._cache, NullCache):
+        if isinstance(f._cache, NullCache):
             continue
-        if f.py_func.__closure__ and any(c.cell_contents == getattr(mod, "_DEPS", None)
-                                         for c in f.py_func.__closure__):
-            continue
-        callees = [g for n in f.py_func.__code__.co_names
-                   if isinstance(g := f.py_func.__globals__.get(n), CPUDispatcher)]
-        foreign = [g.py_func.__qualname__ for g in callees if g.py_func.__module__ != module]
-        assert not foreign, f"{module}.{name} is cached and calls {foreign}"
+        digest = kernels._sources_digest(module, vars(mod))
+        qualname = f.py_func.__qualname__
+        if digest:
+            assert qualname.endswith(f"__{digest}"), (
+                f"{module}.{name} is cached and can call other files' kernels, but its name "
+                f"{qualname} does not carry their digest {digest}: decorate it with "
+                f"bench.kernels.jit (or row_kernel, inline) after the imports")
+        else:
+            assert "__" not in qualname.rsplit(".", 1)[-1].strip("_"), qualname
+
+
+def test_a_composed_loop_names_its_kernels_and_their_sources():
+    """The compiled trial loop of a cell is composed from the cell's kernels: other kernels
+    (another reward's row) give another function, and its cached name carries the digest of
+    the kernels' modules."""
+    from bench import compiled
+    from rewards import arm as rewards_arm
+    from rewards import navigation
+    a = kernels.compose(compiled._copy_observation)
+    assert a is kernels.compose(compiled._copy_observation)
+    f1 = kernels.compose(kernels._reward_loop, reward=rewards_arm._setpoint_row)
+    f2 = kernels.compose(kernels._reward_loop, reward=navigation._sparse_row)
+    assert f1 is not f2
+    assert f1.py_func.__qualname__ != f2.py_func.__qualname__
+    digest = kernels._files_digest(["rewards.arm", "bench.types"])
+    assert f1.py_func.__qualname__.startswith("_reward_loop__")
+    assert digest != kernels._files_digest(["rewards.navigation", "bench.types",
+                                            "plants.unicycle"])
+
+
+def test_a_formula_that_raises_in_a_compiled_call_is_an_error():
+    """A formula reached through its address (a set-point reward's shape) cannot pass an
+    exception on; the call reports it instead of leaving numbers behind."""
+    from plants.arm import Arm, ArmConfig
+    from rewards.arm import SetPointConfig
+
+    class Raising(Quadratic):
+        name = "quadratic"
+
+        @staticmethod
+        def shape(e):
+            if e > 0.0:
+                raise ValueError("shape of a positive error")
+            return e
+
+    plant = Arm(ArmConfig())
+    r = Raising(SetPointConfig(), plant.state_spec, plant.action_spec)
+    x = np.array([[0.0, 0.0]])
+    with pytest.raises(kernels.KernelRaised, match="shape of a positive error"):
+        r(x, np.zeros((1, 1)), x)
 
 
 NAV = """

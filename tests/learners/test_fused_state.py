@@ -1,23 +1,19 @@
 """The compiled trial loop leaves the learner's memories as the Python loop does, so that a
-second call (``bench.perf`` runs one trial per call) continues from them.
-
-SAC has no process model: its loop is given the critic's arrays in the model's place, and
-the model's (unchanged) fill used to be written back over the critic's at the end of a call.
-"""
+second call (``bench.perf`` runs one trial per call) continues from them."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from bench.perf import _outputs, build, compiled, run_trial
+from bench.perf import build, compiled, run_compiled, run_trial
 
 
 @pytest.mark.parametrize("name", ["sac", "mlac"])
 def test_memories_after_compiled_calls_equal_the_python_loop(name):
-    plant, _, learner, loop = compiled(name, 2)
+    plant, _, learner, found = compiled(name, 2)
     for _ in range(3):
-        loop.run(_outputs(plant, loop, 2, 1, 100), None)
+        run_compiled(plant, found, 2, 1, 100)
     p_plant, p_reward, p_learner = build(name, 2)
     for t in range(3):
         run_trial(p_plant, p_reward, p_learner, t, 100)

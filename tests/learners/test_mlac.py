@@ -279,9 +279,10 @@ def test_saturation_guard_zeroes_the_model_gradient():
     c.fill[:] = 20
     learner.reset_trial(0, True)
     learner._x_act = x.copy()
-    learner._u_pol = np.array([[2.0], [9.5]])              # 9.5 > 0.92 · 10: guarded
-    learner._du = np.zeros((2, 1))
-    u = learner._u_pol.copy()
+    state = learner._state
+    state.u_pol[...] = [[2.0], [9.5]]                      # 9.5 > 0.92 · 10: guarded
+    state.du[...] = 0.0
+    u = state.u_pol.copy()
     d = learner.update(Transition(x, u, np.zeros(2), plant.step(x, u), 0, 0, True,
                                   np.ones(2, bool)))
     g = d["actor_gradient"]

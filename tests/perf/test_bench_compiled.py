@@ -1,4 +1,4 @@
-"""Benchmarks of the compiled trial loops (``bench.kernels``), the path the runner takes for
+"""Benchmarks of the compiled trial loops (``bench.compiled``), the path the runner takes for
 engel2014 (MLAC on the arm) and shaping (the tile-coded actor-critics on the unicycle).
 
 Run with ``pytest tests/perf --benchmark-enable``; ``python -m bench.perf`` prints the same
@@ -12,7 +12,7 @@ import pytest
 
 from bench import runner
 from bench.grid import Grid, resolve_all
-from bench.perf import _outputs, compiled
+from bench.perf import compiled, run_compiled
 
 B = 4
 
@@ -21,15 +21,13 @@ B = 4
 def test_bench_compiled_trial_b4_full_memories(benchmark, name):
     """One trial of 100 steps of B = 4 MLAC experiments whose memories are full (the
     engel2014 learner; SAC's memories are not filled by a bounded warm-up)."""
-    plant, _, learner, loop = compiled(name, B)
+    plant, _, learner, found = compiled(name, B)
     full = (learner.actor.spec.capacity, learner.critic.spec.capacity)
     while learner.actor.fill.min() < full[0] or learner.critic.fill.min() < full[1]:
-        loop.run(_outputs(plant, loop, B, 1, 100), None)
+        run_compiled(plant, found, B, 1, 100)
 
-    def setup():
-        return (_outputs(plant, loop, B, 1, 100), None), {}
-
-    benchmark.pedantic(loop.run, setup=setup, rounds=15, warmup_rounds=1)
+    benchmark.pedantic(run_compiled, args=(plant, found, B, 1, 100), rounds=15,
+                       warmup_rounds=1)
     assert np.all(learner.actor.fill == full[0])
 
 
