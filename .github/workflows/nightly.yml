@@ -21,7 +21,9 @@ jobs:
           key: nightly-${{ github.run_id }}
           restore-keys: nightly-
       - name: install
-        run: pip install -c constraints.txt '.[dask]'
+        run: pip install -c constraints.txt '.[test,dask]'
+      - name: timed checks (a deliberately 2x slower LLR query must fail the comparison)
+        run: REWARDLAB_NIGHTLY_PERF=1 python -m pytest -n 0 tests/perf/test_perfwatch.py
       - name: nightly grids
         run: rewardlab nightly engel2014 --out nightly --progress lines
       - uses: actions/upload-artifact@v4

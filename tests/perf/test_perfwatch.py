@@ -10,13 +10,22 @@ spread it was chosen from).
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
 from bench import perfwatch
 
 SELECT = "test_bench_llr_query_b50_n2000_k25"
 
+# Whether a 2x slower query is seen depends on the machine's speed and load, so this check runs
+# with the nightly's benchmarks (the same switch), not in CI; the comparison and confirmation
+# logic is tested without timing below.
+timed = pytest.mark.skipif(os.environ.get(perfwatch.ENV_ENABLE) != "1",
+                           reason=f"a timed check: runs with {perfwatch.ENV_ENABLE}=1 (nightly)")
 
+
+@timed
 def test_a_2x_slower_llr_query_fails_the_comparison_and_a_rerun_does_not(tmp_path):
     storage = tmp_path / "benchmarks"
     first = perfwatch.run(storage, "night1", select=SELECT)
