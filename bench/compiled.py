@@ -14,6 +14,7 @@ plugins' own code, bit for bit the Python loop's (``tests/harness/test_fused.py`
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 
@@ -21,16 +22,60 @@ from bench import kernels
 from bench.types import clip_kernel
 
 
+class Schedule(NamedTuple):
+    """What the loop runs: ``x0 (B, R, n)`` the start state of every trial (R = T) or of the run
+    (R = 1, ``continuing``), ``explore (T,)`` per trial, the action bounds, and the sizes of
+    the plant's observation and the reward's parts."""
+
+    x0: np.ndarray
+    explore: np.ndarray
+    continuing: bool
+    low: np.ndarray
+    high: np.ndarray
+    observation_size: int
+    parts: int
+
+
+class Trajectories(NamedTuple):
+    """The runner's arrays the loop writes, batch first: ``states (B, T, S+1, n)``,
+    ``actions (B, T, S, m)``, ``rewards (B, T, S)``, ``components (C, B, T, S)``,
+    ``events (E, B, T, S)`` and ``diagnostics (D, B, T)`` stacked in the kernels' order, and
+    ``diverged (B,)``: the trial where a row diverged, or −1."""
+
+    states: np.ndarray
+    actions: np.ndarray
+    rewards: np.ndarray
+    components: np.ndarray
+    events: np.ndarray
+    diagnostics: np.ndarray
+    diverged: np.ndarray
+
+
+class Scratch(NamedTuple):
+    """One row's working values: x, x', u, the events, the reward's parts, the observations
+    of x and x', a step's diagnostics and their sums over the trial."""
+
+    x: np.ndarray
+    x_next: np.ndarray
+    u: np.ndarray
+    events: np.ndarray
+    parts: np.ndarray
+    obs: np.ndarray
+    obs_next: np.ndarray
+    diag: np.ndarray
+    diag_sum: np.ndarray
+
+
 @kernels.row_kernel
-def _trial_row(ps, rs, ls, b, x0, explore, continuing, low, high, obs_size, n_parts, states,
-               actions, rewards, comps, events, diag, diverged, x, xn, u, ev, parts, obs, obsn, dval, acc):  # pragma: no cover - jit
-    """Row b through all trials (module docstring). x0 (R, n): the start state of every trial
-    (R = T) or of the run (R = 1, ``continuing``); states (T, S+1, n), actions (T, S, m),
-    rewards (T, S) are row b's; comps (C, B, T, S), events (E, B, T, S), diag (D, B, T) and
-    diverged (B,) are the whole batch's (a row's view of them would be contiguous for one row
-    and strided for more, two compilations). The kernels it calls (the plant's ``step`` and
-    ``observe``, the reward's ``reward``, the learner's ``reset``, ``act`` and ``update``) are
-    bound by :func:`bench.kernels.compose`."""
+def _trial_row(ps, rs, ls, b, sched, out, w):  # pragma: no cover - jit
+    """Row b through all trials (module docstring): ``sched`` a :class:`Schedule`, ``out``
+    the :class:`Trajectories` it writes, ``w`` the row's :class:`Scratch`. The kernels it
+    calls (the plant's ``step`` and ``observe``, the reward's ``reward``, the learner's
+    ``reset``, ``act`` and ``update``) are bound by :func:`bench.kernels.compose`."""
+    states, actions, rewards = out.states[b], out.actions[b], out.rewards[b]
+    comps, events, diag = out.components, out.events, out.diagnostics
+    x, xn, u, ev, parts, obs, obsn, dval, acc = w
+    x0, low, high, continuing = sched.x0[b], sched.low, sched.high, sched.continuing
     T = states.shape[0]
     S = states.shape[1] - 1
     n = states.shape[2]
@@ -39,7 +84,7 @@ def _trial_row(ps, rs, ls, b, x0, explore, continuing, low, high, obs_size, n_pa
     E = events.shape[0]
     D = diag.shape[0]
     for t in range(T):
-        expl = explore[t]
+        expl = sched.explore[t]
         if t == 0 or not continuing:
             r0 = 0 if continuing else t
             for i in range(n):
@@ -67,7 +112,7 @@ def _trial_row(ps, rs, ls, b, x0, explore, continuing, low, high, obs_size, n_pa
                 ok &= np.isfinite(dval[i])
             if not ok:
                 # The trial's earlier samples of a diverged row are not a full trial.
-                diverged[b] = t
+                out.diverged[b] = t
                 states[t] = np.nan
                 actions[t] = np.nan
                 rewards[t] = np.nan
@@ -87,7 +132,7 @@ def _trial_row(ps, rs, ls, b, x0, explore, continuing, low, high, obs_size, n_pa
                 acc[i] += dval[i]
             for i in range(n):
                 x[i] = xn[i]
-            for i in range(obs_size):
+            for i in range(sched.observation_size):
                 obs[i] = obsn[i]
         for i in range(D):
             diag[i, b, t] = acc[i] / S
@@ -100,33 +145,35 @@ def _copy_observation(state, b, x, obs):  # pragma: no cover - jit
         obs[i] = x[i]
 
 
+def schedule(plant: kernels.PlantKernel, reward: kernels.RewardKernel, x0: np.ndarray,
+             explore: np.ndarray, continuing: bool, low: np.ndarray, high: np.ndarray,
+             state_size: int) -> Schedule:
+    """The :class:`Schedule` of a run, its arrays contiguous as the compiled loop is typed."""
+    return Schedule(
+        np.ascontiguousarray(x0, dtype=np.float64), np.ascontiguousarray(explore, dtype=np.bool_),
+        bool(continuing), np.ascontiguousarray(low, dtype=np.float64),
+        np.ascontiguousarray(high, dtype=np.float64),
+        plant.observation_size if plant.observe is not None else state_size,
+        max(reward.parts, 1))
+
+
 def run(plant: kernels.PlantKernel, reward: kernels.RewardKernel,
-        learner: kernels.LearnerKernel, x0: np.ndarray, explore: np.ndarray, continuing: bool,
-        low: np.ndarray, high: np.ndarray, states: np.ndarray, actions: np.ndarray,
-        rewards: np.ndarray, components: np.ndarray, events: np.ndarray,
-        diagnostics: np.ndarray, diverged: np.ndarray,
+        learner: kernels.LearnerKernel, sched: Schedule, out: Trajectories,
         progress: Callable[[int], None] | None = None) -> None:
-    """Every row through every trial: the runner's arrays (batch first; ``components (C, B,
-    T, S)``, ``events (E, B, T, S)`` and ``diagnostics (D, B, T)`` stacked in the kernels'
-    order) are written in place; ``progress(steps)`` after each row."""
-    B, T, S = rewards.shape
-    learner = learner.for_run(T, S, explore)
+    """Every row through every trial: ``out`` is written in place; ``progress(steps)`` after
+    each row."""
+    B, T, S = out.rewards.shape
+    learner = learner.for_run(T, S, sched.explore)
     observe = plant.observe if plant.observe is not None else _copy_observation
-    obs_size = plant.observation_size if plant.observe is not None else states.shape[3]
-    explore = np.ascontiguousarray(explore, dtype=np.bool_)
-    low = np.ascontiguousarray(low, dtype=np.float64)
-    high = np.ascontiguousarray(high, dtype=np.float64)
     loop = kernels.compose(_trial_row, step=plant.step, observe=observe, reward=reward.row,
                            reset=learner.reset, act=learner.act, update=learner.update)
-    n, m = states.shape[3], actions.shape[3]
-    bufs = (np.empty(n), np.empty(n), np.empty(m), np.zeros(events.shape[0]),
-            np.zeros(max(reward.parts, 1)), np.empty(obs_size), np.empty(obs_size),
-            np.zeros(diagnostics.shape[0]), np.zeros(diagnostics.shape[0]))
+    n, m = out.states.shape[3], out.actions.shape[3]
+    D, k = out.diagnostics.shape[0], sched.observation_size
+    work = Scratch(np.empty(n), np.empty(n), np.empty(m), np.zeros(out.events.shape[0]),
+                   np.zeros(sched.parts), np.empty(k), np.empty(k), np.zeros(D), np.zeros(D))
     entry = None
     for b in range(B):
-        args = (plant.state, reward.state, learner.state, b, x0[b], explore, bool(continuing),
-                low, high, obs_size, max(reward.parts, 1), states[b], actions[b], rewards[b],
-                components, events, diagnostics, diverged, *bufs)
+        args = (plant.state, reward.state, learner.state, b, sched, out, work)
         if entry is None:
             entry = kernels.entry(loop, (plant.state_type, reward.state_type,
                                          learner.state_type,

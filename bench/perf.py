@@ -124,9 +124,9 @@ def run_compiled(plant, found, batch: int, trials: int, steps: int) -> dict[str,
            "events": np.full((0, B, T, S), np.nan),
            "diagnostics": np.full((len(lk.diagnostics), B, T), np.nan),
            "diverged": np.full(B, -1, dtype=np.int64)}
-    loop.run(pk, rk, lk, x0, np.ones(T, dtype=bool), False, plant.action_spec.low_array,
-             plant.action_spec.high_array, out["states"], out["actions"], out["rewards"],
-             out["components"], out["events"], out["diagnostics"], out["diverged"])
+    sched = loop.schedule(pk, rk, x0, np.ones(T, dtype=bool), False,
+                          plant.action_spec.low_array, plant.action_spec.high_array, n)
+    loop.run(pk, rk, lk, sched, loop.Trajectories(**out))
     return out
 
 

@@ -293,8 +293,10 @@ def _run_compiled(found: tuple, cell: ResolvedCell, plant: Any, plant_rngs: list
     comps = np.full((len(rk.components), B, T, S), np.nan)
     diags = np.full((len(lk.diagnostics), B, T), np.nan)
     evs = np.full((len(pk.events), B, T, S), np.nan)
-    compiled.run(pk, rk, lk, x0, explore, cell.continuing, aspec.low_array, aspec.high_array,
-                 states, actions, rewards, comps, evs, diags, diverged_trial, progress)
+    sched = compiled.schedule(pk, rk, x0, explore, cell.continuing, aspec.low_array,
+                              aspec.high_array, sspec.size)
+    compiled.run(pk, rk, lk, sched, compiled.Trajectories(
+        states, actions, rewards, comps, evs, diags, diverged_trial), progress)
     for i, name in enumerate(pk.events):
         events[name][...] = evs[i]
     return ({name: comps[i] for i, name in enumerate(rk.components)},
