@@ -156,10 +156,59 @@ def _budget(table: dict[str, Any], where: str) -> tuple[int | None, list[int]]:
     seeds = table.get("seeds", [])
     if not isinstance(seeds, list) or not all(
             isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in seeds) \
-            or len(set(seeds)) != len(seeds):
+            or len(set(seeds)) != len(seeds) or ("seeds" in table and not seeds):
         raise ClaimsError(f"{where}: 'seeds' must be a list of distinct non-negative "
                           f"integers, got {seeds!r}", "write seeds = [2014, 77]")
     return experiments, seeds
+
+
+def _is_number(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _claim_values(raw: dict[str, Any], at: str) -> None:
+    """The types and ranges of a claim's own values: a tolerance or a paper value that is not
+    a finite number (``inf`` makes every band contain everything) would decide a verdict by
+    the file instead of by the results."""
+    for key in ("id", "kind", "metric", "reason", "unit", "source", "statement", "comment"):
+        if key in raw and not isinstance(raw[key], str):
+            raise ClaimsError(f"{at}: '{key}' must be a string, got {raw[key]!r}",
+                              f'write {key} = "..."')
+    if not raw["id"]:
+        raise ClaimsError(f"{at}: 'id' is empty", 'write id = "T3-quadratic"')
+    cells = raw["cells"]
+    if not (isinstance(cells, dict) or (isinstance(cells, list) and cells
+                                        and all(isinstance(c, dict) for c in cells))):
+        raise ClaimsError(f"{at}: 'cells' must be a table of axis values or a list of them, "
+                          f"got {cells!r}", 'write cells = { "reward.name" = "quadratic" }')
+    for key, fix in (("paper", "write the paper's value, e.g. paper = 0.1416"),
+                     ("tolerance", "write a relative tolerance > 0, e.g. tolerance = 0.5")):
+        if key not in raw:
+            continue
+        value = raw[key]
+        if not _is_number(value) or not math.isfinite(value):
+            raise ClaimsError(f"{at}: '{key}' must be a finite number, got {value!r}", fix)
+        if key == "tolerance" and value <= 0:
+            raise ClaimsError(f"{at}: 'tolerance' must be > 0, got {value!r}", fix)
+
+
+def _recorded_values(rec: dict[str, Any], at: str, key: str) -> None:
+    """The shape of a recorded expectation (written by ``--record``): per base seed a verdict,
+    its parts' names and their estimates and CI bounds, one number each."""
+    fix = "rerun rewardlab claims PAPER --record (never edit it by hand)"
+    seeds = rec.get("seeds", [])
+    if not isinstance(seeds, list) or not all(isinstance(s, dict) for s in seeds):
+        raise ClaimsError(f"{at}: '{key}.seeds' must be a list of tables", fix)
+    for s in seeds:
+        names = s.get("parts", [])
+        if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+            raise ClaimsError(f"{at}: '{key}' parts must be a list of names", fix)
+        for field in ("estimate", "low", "high"):
+            values = s.get(field, [])
+            if not isinstance(values, list) or len(values) > len(names) or not all(
+                    _is_number(v) for v in values):
+                raise ClaimsError(f"{at}: '{key}' {field} must be a list of numbers, one per "
+                                  f"part, got {values!r}", fix)
 
 
 def load_claims(paper: str, path: Path | None = None, tier: str = "full") -> ClaimsFile:
@@ -205,6 +254,7 @@ def load_claims(paper: str, path: Path | None = None, tier: str = "full") -> Cla
         for key in ("id", "kind", "metric", "cells", "reason"):
             if key not in raw:
                 raise ClaimsError(f"{at}: missing '{key}'", f"add {key} = ...")
+        _claim_values(raw, at)
         if raw["kind"] not in kinds:
             raise ClaimsError(f"{at}: unknown kind '{raw['kind']}'."
                               f"{did_you_mean(raw['kind'], kinds)}",
@@ -226,6 +276,8 @@ def load_claims(paper: str, path: Path | None = None, tier: str = "full") -> Cla
                                     or rec.get("verdict") not in RECORDABLE):
                 raise ClaimsError(f"{at}: '{k}' is not a recorded verdict",
                                   "rerun rewardlab claims PAPER --record (never edit it by hand)")
+            if rec is not None:
+                _recorded_values(rec, at, k)
         recorded = raw.get(recorded_key)
         cells = raw["cells"] if isinstance(raw["cells"], list) else [raw["cells"]]
         claims.append(Claim(id=raw["id"], kind=raw["kind"], metric=raw["metric"],

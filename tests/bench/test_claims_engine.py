@@ -4,6 +4,8 @@ the three-way decision, degenerate inputs (never a pass), readings, seeds, recor
 import dataclasses
 import math
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -437,3 +439,63 @@ def test_an_estimate_outside_its_own_ci_is_as_recorded_when_unchanged(tmp_path):
     assert claims.compare(result(0.0025)) == []  # between the estimate and the CI
     moved = claims.compare(result(0.0010))
     assert len(moved) == 1 and "left its recorded CI" in moved[0]
+
+
+GOOD = {"paper": "0.1416", "tolerance": "0.5"}
+
+
+@pytest.mark.parametrize("key, value, message", [
+    ("tolerance", "inf", "'tolerance' must be a finite number"),
+    ("tolerance", "nan", "'tolerance' must be a finite number"),
+    ("tolerance", "-0.5", "'tolerance' must be > 0"),
+    ("tolerance", "0", "'tolerance' must be > 0"),
+    ("tolerance", '"wide"', "'tolerance' must be a finite number"),
+    ("paper", "nan", "'paper' must be a finite number"),
+    ("paper", "-inf", "'paper' must be a finite number"),
+    ("paper", '"x"', "'paper' must be a finite number"),
+    ("kind", "5", "'kind' must be a string"),
+    ("cells", '"quadratic"', "'cells' must be a table"),
+    ("cells", "[]", "'cells' must be a table"),
+])
+def test_a_claim_value_that_could_decide_a_verdict_by_itself_is_a_one_line_error(
+        tmp_path, key, value, message):
+    """A claims file from elsewhere: ``tolerance = inf`` would make the band everything (any
+    result "reproduces"), NaN makes every comparison false; wrong types crashed later."""
+    fields = {"id": '"T3"', "kind": '"within"', "metric": '"steady_state_error"', "cells": Q,
+              "reason": '"test"', **GOOD, key: value}
+    path = tmp_path / "claims.toml"
+    path.write_text(HEAD.format(n=40) + "[[claim]]\n"
+                    + "".join(f"{k} = {v}\n" for k, v in fields.items()))
+    with pytest.raises(claims.ClaimsError, match=message) as err:
+        claims.load_claims("engel2014", path)
+    assert "\n" not in str(err.value)
+
+
+def test_an_empty_seed_list_and_a_malformed_recorded_expectation_are_one_line_errors(tmp_path):
+    path = tmp_path / "claims.toml"
+    body = claim("T3", "within", "steady_state_error", Q, paper=0.1416, tolerance=0.5)
+    path.write_text(HEAD.format(n=40).replace("seeds = [2014, 77]", "seeds = []") + body)
+    with pytest.raises(claims.ClaimsError, match="'seeds' must be a list of distinct"):
+        claims.load_claims("engel2014", path)
+    recorded = ('[claim.recorded]\nverdict = "deviates"\n[[claim.recorded.seeds]]\nseed = 2014\n'
+                'verdict = "deviates"\nparts = ["T3"]\nestimate = ["x"]\nlow = [0.1]\n'
+                'high = [0.2]\n')
+    path.write_text(HEAD.format(n=40) + body + recorded)
+    with pytest.raises(claims.ClaimsError, match="estimate must be a list of numbers"):
+        claims.load_claims("engel2014", path)
+    # the same file with a number loads: the check is of the shape, not of the values
+    path.write_text(HEAD.format(n=40) + body + recorded.replace('["x"]', "[0.15]"))
+    assert claims.load_claims("engel2014", path).claims[0].recorded["verdict"] == "deviates"
+
+
+def test_the_cli_exits_2_on_an_infinite_tolerance(tmp_path):
+    path = tmp_path / "claims.toml"
+    path.write_text(HEAD.format(n=40) + claim("T3", "within", "steady_state_error", Q,
+                                              paper=0.1416).rstrip("\n")
+                    + "\ntolerance = inf\n")
+    done = subprocess.run([sys.executable, "-m", "bench", "claims", "engel2014",
+                           "--claims-file", str(path), "--results", str(tmp_path / "r")],
+                          capture_output=True, text=True, cwd=tmp_path)
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "'tolerance' must be a finite number" in lines[0], lines
