@@ -40,7 +40,7 @@ import pyarrow.parquet as pq
 from bench import atomic
 from bench.config import canonical_json
 from bench.errors import ResultsError
-from bench.grid import ResolvedCell
+from bench.grid import KEY_LENGTH, ResolvedCell
 from bench.runner import Trajectories
 
 SEED_RE = re.compile(r"^seed-(\d{6})\.trials\.parquet$")
@@ -58,6 +58,31 @@ codec stay readable (the codec is in each file)."""
 
 def grid_dir(out: Path, grid: str) -> Path:
     return Path(out) / grid
+
+
+def inside(folder: Path, rel: Any) -> Path | None:
+    """``folder / rel`` if ``rel`` (a path read from a results file) is a relative POSIX path
+    that stays inside ``folder`` once symlinks are resolved; None otherwise. A results folder
+    from elsewhere is data: no path written in it may make a reader open a file outside it."""
+    if not isinstance(rel, str) or not rel or "\\" in rel or "\0" in rel:
+        return None
+    parts = rel.split("/")
+    if rel.startswith("/") or any(p in ("", ".", "..") for p in parts) or ":" in parts[0]:
+        return None
+    path = Path(folder) / rel
+    try:
+        path.resolve().relative_to(Path(folder).resolve())
+    except (ValueError, OSError, RuntimeError):
+        return None
+    return path
+
+
+_KEY = re.compile(f"[0-9a-f]{{{KEY_LENGTH}}}")
+
+
+def is_cell_key(key: Any) -> bool:
+    """A cell key as :mod:`bench.grid` makes them (the folder name of a cell)."""
+    return isinstance(key, str) and _KEY.fullmatch(key) is not None
 
 
 def cell_dir(out: Path, cell: ResolvedCell) -> Path:
@@ -130,8 +155,16 @@ def read_manifest(folder: Path, strict: bool = True) -> dict[str, dict[str, Any]
         files = doc["files"]
         if not isinstance(files, dict) or not all(
                 isinstance(v, dict) and isinstance(v.get("sha256"), str)
-                and isinstance(v.get("bytes"), int) for v in files.values()):
+                and isinstance(v.get("bytes"), int) and not isinstance(v["bytes"], bool)
+                and v["bytes"] >= 0 for v in files.values()):
             raise ValueError("bad entries")
+        outside = next((rel for rel in files if inside(folder, rel) is None), None)
+        if outside is not None:
+            if strict:
+                raise ResultsError(f"results file {path} names a path outside its cell "
+                                   f"folder: {outside!r}", "rerun the grid to rebuild it "
+                                   "(rewardlab run recomputes the cell's seeds)")
+            return {}
     except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError):
         if strict:
             raise ResultsError(f"results file {path} is corrupt", "rerun the grid to rebuild "
@@ -243,6 +276,16 @@ def scan_seeds(folder: Path, verify: bool = True) -> SeedScan:
         elif verify:
             scan.damaged += [(p, why) for p, why in problems if why != "missing"]
     return scan
+
+
+def no_seeds_error(folder: Path) -> ResultsError:
+    """The error of a reader that finds no complete seed: the manifest's damage if it is
+    damaged (a reader names what is wrong), else that the grid has not run."""
+    try:
+        read_manifest(folder, strict=True)
+    except ResultsError as err:
+        return err
+    return ResultsError(f"no complete seeds in {folder}", "run the grid first")
 
 
 def completed_seeds(folder: Path, check: bool = True) -> set[int]:
@@ -407,8 +450,10 @@ def index_files(out: Path, grid_name: str, grid_source: str,
         try:
             old = json.loads(path.read_text(encoding="utf-8"))
             runs = dict(old.get("runs", {})) if isinstance(old, dict) else {}
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError):
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError, TypeError,
+                ValueError):
             runs = {}  # a corrupt index is rebuilt from this run
+    runs = {s: v for s, v in runs.items() if _valid_index_cells(v, path)}
     seed = cells[0].base_seed if cells else None
     if seed is not None:
         runs[str(seed)] = entries
@@ -439,14 +484,39 @@ def read_index(out: Path, grid: str, seed: int | None = None) -> list[dict[str, 
         raise ResultsError(f"results file {path} is corrupt (no cell list)",
                            "delete it and rerun the grid")
     if seed is None:
-        return doc["cells"]
+        return _index_cells(doc["cells"], path)
     runs = doc.get("runs", {})
     if not isinstance(runs, dict) or str(seed) not in runs:
         have = ", ".join(sorted(runs)) if isinstance(runs, dict) else ""
         raise ResultsError(f"no results for grid '{grid}' under base seed {seed} in {out}"
                            + (f" (stored base seeds: {have})" if have else ""),
                            f"run it first: rewardlab run {grid} --seed {seed} --out {out}")
-    return runs[str(seed)]
+    return _index_cells(runs[str(seed)], path)
+
+
+def _valid_index_cells(cells: Any, path: Path) -> bool:
+    try:
+        _index_cells(cells, path)
+    except ResultsError:
+        return False
+    return True
+
+
+def _index_cells(cells: Any, path: Path) -> list[dict[str, Any]]:
+    """The cell entries of ``index.json``, each checked: a key that is not a cell key (say
+    ``../../elsewhere``) would make every reader open a folder outside the grid's."""
+    fix = "rerun the grid to rewrite it (rewardlab run GRID --out RESULTS)"
+    if not isinstance(cells, list):
+        raise ResultsError(f"results file {path} is corrupt (no cell list)", fix)
+    for i, entry in enumerate(cells):
+        if not isinstance(entry, dict) or not is_cell_key(entry.get("key")):
+            raise ResultsError(f"results file {path} is corrupt (cell {i + 1}: no cell key)",
+                               fix)
+        if not isinstance(entry.get("label", ""), str) or not isinstance(
+                entry.get("axes", {}), dict):
+            raise ResultsError(f"results file {path} is corrupt (cell {i + 1}: label or axes)",
+                               fix)
+    return cells
 
 
 def read_cell(folder: Path) -> dict[str, Any]:
@@ -519,7 +589,7 @@ def load_trajectories(folder: Path, seeds: Iterable[int] | None = None) -> Traje
     info = _read_json(folder / "trajectory_info.json")
     chosen = sorted(completed_seeds(folder, check=False) if seeds is None else seeds)
     if not chosen:
-        raise ResultsError(f"no complete seeds in {folder}", "run the grid first")
+        raise no_seeds_error(folder)
     T, S = info["trials"], info["steps"]
     n, m = len(info["state_names"]), len(info["action_names"])
     B = len(chosen)

@@ -88,8 +88,10 @@ def verify_cell(folder: Path, report: Report) -> None:
                 report.problems.append((path, "not readable JSON"))
     try:
         manifest = store.read_manifest(folder)
-    except ResultsError:
-        report.problems.append((folder / store.MANIFEST, "not readable"))
+    except ResultsError as err:
+        outside = "outside its cell folder" in err.problem
+        report.problems.append((folder / store.MANIFEST, "names a path outside its cell folder"
+                                if outside else "not readable"))
         manifest = {}
     for rel in manifest:
         path = folder / rel
@@ -104,8 +106,27 @@ def verify_cell(folder: Path, report: Report) -> None:
                                           "write; rewardlab run rewrites it)"))
 
 
+def verify_index(grid_folder: Path, report: Report) -> None:
+    """``index.json`` lists cell keys whose folders are there (a listed key that is no cell key,
+    or whose folder is missing, is damage that ``rewardlab run`` rewrites)."""
+    path = grid_folder / "index.json"
+    try:
+        cells = store.read_index(grid_folder.parent, grid_folder.name)
+    except ResultsError:
+        report.problems.append((path, "not a valid index (rewardlab run rewrites it)"))
+        return
+    for entry in cells:
+        if not (grid_folder / entry["key"] / "cell.json").is_file():
+            report.problems.append((path, f"lists cell {entry['key']}, which is not in "
+                                          f"{grid_folder} (rewardlab run rewrites it)"))
+
+
 def verify(root: Path) -> Report:
     report = Report()
-    for folder in cell_folders(root):
+    folders = cell_folders(root)
+    for folder in folders:
         verify_cell(folder, report)
+    for grid_folder in sorted({f.parent for f in folders}):
+        if (grid_folder / "index.json").is_file():
+            verify_index(grid_folder, report)
     return report

@@ -89,7 +89,7 @@ def load_cell(folder: Path, label: str) -> CellSummary:
     meta = _read_json(folder / "meta.json") if (folder / "meta.json").exists() else {}
     seeds = sorted(store.completed_seeds(folder, check=False))
     if not seeds:
-        raise ResultsError(f"no complete seeds in {folder}", "run the grid first")
+        raise store.no_seeds_error(folder)
     T, S = int(info["trials"]), int(info["steps"])
     states, actions = list(info["state_names"]), list(info["action_names"])
     parts, events = list(info.get("component_names", [])), list(info.get("event_names", []))

@@ -68,7 +68,7 @@ def load_cells(results: Path, grid: str, seed: int | None) -> list[NavCell]:
         events = list(info.get("event_names", []))
         seeds = sorted(store.completed_seeds(folder, check=False))
         if not seeds:
-            raise ResultsError(f"no complete seeds in {folder}", "run the grid first")
+            raise store.no_seeds_error(folder)
         manifest = store.read_manifest(folder)
         E = len(seeds)
         returns = np.empty((E, T))
