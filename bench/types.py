@@ -114,6 +114,60 @@ class Plant(Protocol):
         ...
 
 
+@dataclass(frozen=True)
+class LinkScene:
+    """What a viewer draws of a plant that is one link swinging in a vertical plane about a
+    fixed joint: the link from the joint to ``(l sin φ, l cos φ)`` (φ = 0 up, π down), and,
+    when the reward's config holds a target state, the target angle as a line."""
+
+    name: str
+    """The picture's name: its entities (``/exp/NNN/<name>``), frame and topics."""
+    angle: str
+    """The state column of φ [rad]."""
+    length: float
+    """The drawn link length l [m]."""
+    target_key: str | None = "target"
+    """The reward config entry holding the target state (its ``angle`` entry is drawn)."""
+
+
+@dataclass(frozen=True)
+class ArenaScene:
+    """What a viewer draws of a planar robot in an arena: its pose and heading, its goal and
+    path, the walls and the obstacles; and which actions make the ROS 2 ``cmd_vel``."""
+
+    x: str
+    """The state column of the robot's x [m]."""
+    y: str
+    """The state column of the robot's y [m]."""
+    heading: str
+    """The state column of the heading θ [rad] (counter-clockwise from +x)."""
+    goal_x: str
+    """The state column of the goal's x [m]."""
+    goal_y: str
+    """The state column of the goal's y [m]."""
+    half: float | None = None
+    """Walls at ±half [m]; None: no walls are drawn."""
+    obstacles: tuple[tuple[float, float, float], ...] = ()
+    """Cylinders (x, y, radius) [m]."""
+    goal_radius: float | None = None
+    """The drawn goal radius [m]; None: a small dot."""
+    robot_radius: float = 0.1
+    """The drawn robot footprint radius [m]."""
+    turn: str | None = None
+    """The action column of the angular velocity ω [rad/s] (``cmd_vel.angular.z``)."""
+    speed: str | None = None
+    """The action column of the linear speed v [m/s] (``cmd_vel.linear.x``); None: the
+    plant drives at ``fixed_speed``."""
+    fixed_speed: float = 0.0
+    """The linear speed [m/s] when no action sets it."""
+
+
+Scene = LinkScene | ArenaScene
+"""A plant's optional ``scene() -> Scene``: plain data that the viewer logs (``bench.logs``)
+turn into Rerun entities, Foxglove scenes and ROS 2 messages. A plant without ``scene`` gets
+the time series of states, actions and rewards only."""
+
+
 class EventPlant(Plant, Protocol):
     """Optional extensions of a plant (the runner uses whichever a plant has):
 

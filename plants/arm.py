@@ -17,7 +17,7 @@ import numpy as np
 
 from bench import kernels
 from bench.errors import ConfigError
-from bench.types import ArraySpec
+from bench.types import ArraySpec, LinkScene
 
 
 @dataclass(frozen=True)
@@ -109,6 +109,11 @@ class Arm:
         if not kernels.unchanged(self, Arm, "step", "kernel"):
             return None
         return self._kernel
+
+    def scene(self) -> LinkScene:
+        """What the viewer logs draw: the link of length l at φ (Eq. (6): 0 up, π down), and
+        the reward's target angle."""
+        return LinkScene(name="arm", angle="phi", length=float(self.config.l))
 
 
 class ArmState(NamedTuple):

@@ -50,9 +50,11 @@ import numpy as np
 
 from bench import draws, kernels
 from bench.errors import ConfigError, ContractError
-from bench.types import ArraySpec, wrap_angle_kernel
+from bench.types import ArenaScene, ArraySpec, wrap_angle_kernel
 
 STAGE2_OBSTACLES = ((0.6, 0.6), (-0.6, 0.6), (-0.6, -0.6), (0.6, -0.6))
+ROBOT_RADIUS = 0.105
+"""The TurtleBot3 burger's footprint radius [m] (drawn only)."""
 
 
 @dataclass(frozen=True)
@@ -265,6 +267,19 @@ class Unicycle:
         if self._rngs is None:
             return None
         return self._kernel
+
+    def scene(self) -> ArenaScene:
+        """What the viewer logs draw: the robot's pose and goal, the walls at ±arena/2, the
+        obstacles; ``cmd_vel`` is (v, ω), v fixed under control = "omega"."""
+        c = self.config
+        r = float(c.obstacle_radius)
+        return ArenaScene(
+            x="x", y="y", heading="theta", goal_x="goal_x", goal_y="goal_y",
+            half=float(c.arena) / 2,
+            obstacles=tuple((float(a), float(b), r) for a, b in
+                            (STAGE2_OBSTACLES if c.obstacles else ())),
+            goal_radius=float(c.goal_radius), robot_radius=ROBOT_RADIUS, turn="omega",
+            speed="v" if "v" in self.action_spec.names else None, fixed_speed=float(c.v))
 
     def draw_goal(self, row: int, px: float, py: float) -> tuple[float, float, float]:
         """Row ``row``'s next goal for a robot at (px, py) and its distance, as

@@ -34,6 +34,9 @@ from multiprocessing import connection
 from pathlib import Path
 from typing import Any
 
+from bench.logs import rerun_log
+from bench.pool import describe_exit, die_with_parent
+
 STALL_S = float(os.environ.get("REWARDLAB_LOG_STALL_S", "30"))
 FAST_FAIL_S = 2.0        # no growth for this long while the storage is full: give up at once
 POLL_S = 0.25
@@ -92,14 +95,12 @@ def check_rrd(path: Path) -> None:
 # ------------------------------------------------------------------ the child
 
 def _child_main(conn: connection.Connection, parent_pid: int, stderr_path: str) -> None:
-    from bench.pool import die_with_parent
     die_with_parent(parent_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     with contextlib.suppress(OSError):
         fd = os.open(stderr_path, os.O_WRONLY | os.O_APPEND)
         os.dup2(fd, 2)
         os.close(fd)
-    from bench.logs import rerun_log
     while True:
         try:
             msg = conn.recv()
@@ -237,13 +238,11 @@ class RrdWriter:
                 code = self._reported_errno()
                 size = _size(tmp)
                 if kind == "died":
-                    from bench.pool import describe_exit
                     self.proc.join(timeout=1.0)
                     text = f"the Rerun writer process {describe_exit(self.proc.exitcode)}"
                 self._kill()
                 raise LogWriteFailed(str(text), code or storage_full(tmp, size))
             if self.proc.sentinel in ready:
-                from bench.pool import describe_exit
                 exit_code = self.proc.exitcode
                 code = self._reported_errno() or storage_full(tmp, _size(tmp))
                 self._kill()

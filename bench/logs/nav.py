@@ -1,12 +1,8 @@
 """Navigation logs: the robot's pose and the goal of a planar navigation plant.
 
-Detection (no plant import): a plant is *navigation-like* when its ``state_names`` (in
-``trajectory_info.json``) hold ``x``, ``y``, ``theta``, ``goal_x`` and ``goal_y``. The arena
-is read from the resolved cell (``cell.json``), plant config: ``arena`` (side [m], walls at
-±arena/2) and, with ``obstacles`` true, cylinders of ``obstacle_radius``. Their centres are
-``obstacle_centres`` of the plant config when given, else the plant class's
-``obstacle_centres`` attribute or the module constant ``STAGE2_OBSTACLES`` of the plant's module
-(the only case in which the plant is imported, through the registry).
+A plant whose ``scene()`` is an :class:`bench.types.ArenaScene` names the columns of the
+robot's pose (x, y, θ) and of its goal, the walls and the obstacles
+(:class:`bench.logs.scenes.ArenaView` once resolved against a job's columns).
 
 What is added (both formats, same rows):
 
@@ -26,27 +22,25 @@ Poses are written at every ``stride``-th row of each logged trial (k = 0, stride
 the path strip also ends at k = steps), where ``stride = ceil(logged rows per experiment /
 POSE_ROWS)``: 1 (every row) up to POSE_ROWS rows per experiment, e.g. ``--log final`` of any
 grid and ``--log all`` of a 50 × 1000-step schedule. It depends on the schedule and the log mode
-only (never on the chunking), so a file's content does not depend on the workers. For the
-``shaping`` grid (200 blocks × 1000 steps) ``--log all`` gives stride 5 (2 Hz poses, 0.5 s);
-the arm-style JSON/scalar step logs stay at every row, so ``--log all`` of ``shaping`` still
-writes several GB: ``--log final`` (the last block at 10 Hz, plus every learning curve) is the
-recommended mode for that grid.
+only (never on the chunking), so a file's content does not depend on the workers. A schedule
+of 200 trials × 1000 steps under ``--log all`` gives stride 5 (every fifth row); the
+JSON/scalar step logs stay at every row, so ``--log all`` of a long schedule still writes
+several GB: ``--log final`` (the last trial at every row, plus every learning curve) is
+the recommended mode there.
 """
 
 from __future__ import annotations
 
-import json
 import math
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from mcap_ros2._dynamic import serialize_dynamic
 
 POSE_ROWS = 50_000           # pose rows per experiment and file before decimation
 FRAME_ID = "arena"
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"
 POINT_TYPE = "geometry_msgs/msg/PointStamped"
-NAV_COLUMNS = ("x", "y", "theta", "goal_x", "goal_y")
 
 _SEP = "=" * 80
 _HEADER_DEFS = f"""{_SEP}
@@ -76,65 +70,6 @@ float64 z 0
 float64 w 1
 """)
 POINT_MSGDEF = "std_msgs/Header header\ngeometry_msgs/Point point\n" + _HEADER_DEFS + _POINT_DEF
-
-
-@dataclass(frozen=True)
-class Scene:
-    """Where the navigation columns are and what the arena holds."""
-
-    x: int
-    y: int
-    theta: int
-    goal_x: int
-    goal_y: int
-    half: float | None                          # walls at ±half, None: no walls known
-    obstacles: tuple[tuple[float, float, float], ...]   # (x, y, radius)
-    goal_radius: float | None
-
-
-def _plant_config(record: dict[str, Any] | None) -> tuple[str | None, dict[str, Any]]:
-    if not record:
-        return None, {}
-    plant = (record.get("document") or {}).get("plant") or {}
-    return plant.get("name"), dict(plant.get("config") or {})
-
-
-def _centres(name: str | None, cfg: dict[str, Any]) -> list[tuple[float, float]]:
-    if cfg.get("obstacle_centres") is not None:
-        return [(float(a), float(b)) for a, b in cfg["obstacle_centres"]]
-    if not name:
-        return []
-    try:
-        import sys
-
-        from bench import registry
-        cls = registry.load("plant", name)
-        found = getattr(cls, "obstacle_centres", None)
-        if found is None:
-            found = getattr(sys.modules.get(cls.__module__), "STAGE2_OBSTACLES", ())
-        return [(float(a), float(b)) for a, b in found]
-    except Exception:  # noqa: BLE001 - obstacles are decoration; the poses are still logged
-        return []
-
-
-def scene(info: dict[str, Any], record: dict[str, Any] | None) -> Scene | None:
-    """The navigation scene of a cell, or None for a plant without a planar pose and goal."""
-    names = list(info.get("state_names", ()))
-    if not all(c in names for c in NAV_COLUMNS):
-        return None
-    name, cfg = _plant_config(record)
-    half = float(cfg["arena"]) / 2 if isinstance(cfg.get("arena"), (int, float)) else None
-    obstacles: tuple[tuple[float, float, float], ...] = ()
-    if cfg.get("obstacles"):
-        r = float(cfg.get("obstacle_radius", 0.15))
-        obstacles = tuple((a, b, r) for a, b in _centres(name, cfg))
-    gr = cfg.get("goal_radius")
-    return Scene(*(names.index(c) for c in NAV_COLUMNS), half=half, obstacles=obstacles,
-                 goal_radius=float(gr) if isinstance(gr, (int, float)) else None)
-
-
-def scene_from_json(info: dict[str, Any], cell_json: str) -> Scene | None:
-    return scene(info, json.loads(cell_json) if cell_json else None)
 
 
 def stride(logged_trials: int, steps: int) -> int:
@@ -234,7 +169,6 @@ def check() -> None:
     global _CHECKED
     if _CHECKED:
         return
-    from mcap_ros2._dynamic import serialize_dynamic
     t = 12_345_678_901
     for kind, typ, text, vals in (
             ("pose", POSE_TYPE, POSE_MSGDEF, pose_doubles(np.array([0.5]), np.array([-1.25]),

@@ -10,9 +10,13 @@ whole arrays (never per-step ``rr.log``). Entities of experiment 7 (``/exp/007``
     /exp/007/event/<name>              the plant's events, if any       (trial, step, time)
     /exp/007/learning/return           per-trial return: the learning curve   (trial, time)
     /exp/007/learning/discounted_return, /exp/007/learning/diag/<name>        (trial, time)
-    /exp/007/arm/link                  arm-like plants: the link, a line from the joint to
+    /exp/007/arm/link                  a link scene (named arm): the link, from the joint to
                                        (l sin φ_k, l cos φ_k), per stored row (trial, step, time)
     /exp/007/arm/target                the reward's target angle, a line (static)
+    /exp/007/nav/..., /arena/...       an arena scene (see bench.logs.nav)
+
+What is drawn is the plant's scene (:mod:`bench.logs.scenes`); a plant without one gets the
+series only.
 
 Timelines: ``trial`` (sequence), ``step`` (sequence within the trial) and ``time`` (duration,
 the interaction time ``(trial · steps + step) · dt``; a trial's row is at the end of the trial).
@@ -35,13 +39,19 @@ import re
 import uuid
 from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
+import pyarrow as pa
 
-if TYPE_CHECKING:
-    from bench.logs import JobContext
-    from bench.runner import Trajectories
+from bench.logs import nav, scenes
+from bench.logs.files import JobContext, pause_point
+from bench.logs.scenes import ArenaView, LinkView
+from bench.runner import Trajectories
+
+# rerun-sdk is imported where a recording or blueprint is made, not here: every CLI command
+# imports the log writers, and the SDK's import would slow the start of those that write no
+# recording (``--log none``, ``claims``, ``report``).
 
 # uuid5 namespace of the blueprint's view and container ids (fixed, so blueprints are stable)
 _NS = uuid.UUID("3f0c6a52-9a43-4f9e-8a39-2c3a3c0e7d11")
@@ -68,7 +78,7 @@ def _stable_ids(app_id: str, node: Any, path: str = "root") -> None:
             _stable_ids(app_id, child, f"{path}/{i}")
 
 
-def arena_view(selected: int, scene: Any) -> Any:
+def arena_view(selected: int, scene: ArenaView) -> Any:
     """The arena from above: walls, obstacles and the selected experiment's robot, heading,
     goal and path (``Spatial2DView``; y points up through the flip of :data:`FLIP`)."""
     import rerun.blueprint as rrb
@@ -81,21 +91,21 @@ def arena_view(selected: int, scene: Any) -> Any:
                              contents=["+ /arena/**", f"+ {e}/nav/**"], **kw)
 
 
-def arm_view(selected: int, arm: Any) -> Any:
+def arm_view(selected: int, arm: LinkView) -> Any:
     """The selected experiment's arm: the link and the target angle (``Spatial2DView``, y up
     through :data:`FLIP`, φ = 0 pointing up)."""
     import rerun.blueprint as rrb
     r = 1.15 * arm.length
-    return rrb.Spatial2DView(name=f"experiment {selected}: arm", origin=f"{exp_path(selected)}/arm",
+    return rrb.Spatial2DView(name=f"experiment {selected}: {arm.name}",
+                             origin=f"{exp_path(selected)}/{arm.name}",
                              visual_bounds=rrb.VisualBounds2D(x_range=[-r, r], y_range=[-r, r]))
 
 
-def blueprint(app_id: str, seeds: Sequence[int], selected: int, scene: Any = None,
-              arm: Any = None) -> Any:
+def blueprint(app_id: str, seeds: Sequence[int], selected: int, scene: ArenaView | None = None,
+              arm: LinkView | None = None) -> Any:
     """The default layout: the selected experiment's state, action and reward over time, and
-    the learning curves (return per trial) of every experiment in the file; with a navigation
-    scene (:mod:`bench.logs.nav`) the arena seen from above comes first, with an arm-like plant
-    (:func:`bench.logs.foxglove.arm_scene`) the picture of the arm."""
+    the learning curves (return per trial) of every experiment in the file; with an arena
+    scene the arena seen from above comes first, with a link scene the picture of the link."""
     import rerun.blueprint as rrb
     e = exp_path(selected)
     first, last = int(min(seeds)), int(max(seeds))
@@ -127,7 +137,6 @@ def blueprint(app_id: str, seeds: Sequence[int], selected: int, scene: Any = Non
 FLIP = (1.0, -1.0, 1.0)
 WALL_COLOR, OBSTACLE_COLOR = (160, 160, 160), (200, 120, 60)
 ROBOT_COLOR, GOAL_COLOR, PATH_COLOR = (40, 120, 255), (40, 200, 80), (40, 120, 255, 140)
-ROBOT_RADIUS = 0.105   # the TurtleBot3 burger's footprint radius [m]
 
 
 def _circle(x: float, y: float, r: float, n: int = 48) -> np.ndarray:
@@ -135,7 +144,7 @@ def _circle(x: float, y: float, r: float, n: int = 48) -> np.ndarray:
     return np.column_stack([x + r * np.cos(a), y + r * np.sin(a)])
 
 
-def _log_scene(rec: Any, scene: Any) -> None:
+def _log_scene(rec: Any, scene: ArenaView) -> None:
     """The arena, static: walls and obstacles as closed line strips (sent once per file)."""
     import rerun as rr
     rec.send_columns("/arena", indexes=[], columns=rr.Transform3D.columns(scale=[FLIP]))
@@ -152,12 +161,10 @@ def _log_scene(rec: Any, scene: Any) -> None:
 
 
 def _log_nav(rec: Any, e: str, states: np.ndarray, trials: np.ndarray, S: int, dt_ns: int,
-             scene: Any) -> None:
+             scene: ArenaView) -> None:
     """One experiment's robot (points + heading arrows at the pose rows), goal (at its first
     row per trial and its changes) and path (one strip per trial, at the trial's first row)."""
     import rerun as rr
-
-    from bench.logs import nav
     every = nav.stride(len(trials), S)
     ks = nav.pose_steps(S, every)
     rec.send_columns(f"{e}/nav", indexes=[], columns=rr.Transform3D.columns(scale=[FLIP]))
@@ -173,13 +180,13 @@ def _log_nav(rec: Any, e: str, states: np.ndarray, trials: np.ndarray, S: int, d
     xy = np.ascontiguousarray(rows[:, [scene.x, scene.y]])
     th = rows[:, scene.theta]
     rec.send_columns(f"{e}/nav/robot", indexes=[],
-                     columns=rr.Points2D.columns(radii=[ROBOT_RADIUS], colors=[ROBOT_COLOR]))
+                     columns=rr.Points2D.columns(radii=[scene.robot_radius], colors=[ROBOT_COLOR]))
     rec.send_columns(f"{e}/nav/robot", indexes=at(trial, step),
                      columns=rr.Points2D.columns(positions=xy))
     rec.send_columns(f"{e}/nav/heading", indexes=[],
                      columns=rr.Arrows2D.columns(colors=[ROBOT_COLOR]))
     rec.send_columns(f"{e}/nav/heading", indexes=at(trial, step), columns=rr.Arrows2D.columns(
-        origins=xy, vectors=2 * ROBOT_RADIUS * np.column_stack([np.cos(th), np.sin(th)])))
+        origins=xy, vectors=2 * scene.robot_radius * np.column_stack([np.cos(th), np.sin(th)])))
 
     mask = nav.goal_rows(states[trials][..., scene.goal_x], states[trials][..., scene.goal_y])
     ks_g, ti = np.nonzero(mask.T)  # (step, trial) order
@@ -225,11 +232,10 @@ def _descriptor(archetype: str, field: str) -> Any:
 def _column(archetype: str, field: str, values: Any) -> Any:
     """One value per row of ``archetype``'s ``field``, from an Arrow-convertible array.
 
-    ``rr.Scalars.columns(scalars=...)`` spends about 0.75 ms per call in attrs converters
-    and validation before the same Arrow array results, for each of the hundreds of series
-    of a job; the column is built here from the component's descriptor and its Arrow values
+    ``rr.Scalars.columns(scalars=...)`` runs attrs converters and validation on every call
+    before the same Arrow array results, for each of the hundreds of series of a job; the
+    column is built here from the component's descriptor and its Arrow values
     (``list<double>`` / ``list<string>``, as the test reads back)."""
-    import pyarrow as pa
     from rerun._baseclasses import DescribedComponentBatch
     return DescribedComponentBatch(_ArrowBatch(pa.array(values)),
                                    _descriptor(archetype, field)).partition()
@@ -238,10 +244,9 @@ def _column(archetype: str, field: str, values: Any) -> Any:
 def _strips_column(strips: np.ndarray) -> Any:
     """The ``LineStrips2D:strips`` column of N two-point strips (N, 2, 2), one strip per row.
 
-    ``rr.LineStrips2D.columns(strips=...)`` converts strip by strip in Python (about a second
-    per 20 000 strips); the Arrow array is built here in one step, with the component's own
-    descriptor and Arrow type (the test reads it back)."""
-    import pyarrow as pa
+    ``rr.LineStrips2D.columns(strips=...)`` converts strip by strip in Python; the Arrow array
+    is built here in one step, with the component's own descriptor and Arrow type (the test
+    reads it back)."""
     import rerun as rr
     from rerun._baseclasses import DescribedComponentBatch
     desc = _descriptor("LineStrips2D", "strips")
@@ -254,21 +259,22 @@ def _strips_column(strips: np.ndarray) -> Any:
     return DescribedComponentBatch(_ArrowBatch(array), desc).partition()
 
 
-def _log_arm(rec: Any, e: str, phi: np.ndarray, at: list[Any], arm: Any) -> None:
+def _log_arm(rec: Any, e: str, phi: np.ndarray, at: list[Any], arm: LinkView) -> None:
     """One experiment's arm: the link per row (``phi`` in the rows' order of ``at``) and the
     target angle (static), both under a static y-up flip."""
     import rerun as rr
-    rec.send_columns(f"{e}/arm", indexes=[], columns=rr.Transform3D.columns(scale=[FLIP]))
+    rec.send_columns(f"{e}/{arm.name}", indexes=[],
+                     columns=rr.Transform3D.columns(scale=[FLIP]))
     ell = arm.length
     strips = np.zeros((len(phi), 2, 2), dtype=np.float32)
     strips[:, 1, 0] = ell * np.sin(phi)
     strips[:, 1, 1] = ell * np.cos(phi)
-    rec.send_columns(f"{e}/arm/link", indexes=[], columns=rr.LineStrips2D.columns(
+    rec.send_columns(f"{e}/{arm.name}/link", indexes=[], columns=rr.LineStrips2D.columns(
         colors=[LINK_COLOR], radii=[0.04 * ell]))
-    rec.send_columns(f"{e}/arm/link", indexes=at, columns=[_strips_column(strips)])
+    rec.send_columns(f"{e}/{arm.name}/link", indexes=at, columns=[_strips_column(strips)])
     if arm.target is not None:
         end = [ell * np.sin(arm.target), ell * np.cos(arm.target)]
-        rec.send_columns(f"{e}/arm/target", indexes=[], columns=rr.LineStrips2D.columns(
+        rec.send_columns(f"{e}/{arm.name}/target", indexes=[], columns=rr.LineStrips2D.columns(
             strips=[np.array([[0.0, 0.0], end])], colors=[TARGET_COLOR],
             radii=[0.015 * ell]).partition([1]))
 
@@ -294,8 +300,6 @@ def write(path: Path, traj: Trajectories, ctx: JobContext) -> None:
     """Write the recording of ``traj`` (the job's seeds) to ``path``."""
     import rerun as rr
 
-    from bench.logs import pause_point
-
     info = traj.info
     B, T, S1, n = traj.states.shape
     S = S1 - 1
@@ -303,9 +307,9 @@ def write(path: Path, traj: Trajectories, ctx: JobContext) -> None:
     trials = np.arange(T) if ctx.mode == "all" else np.array([T - 1])
     seeds = [int(s) for s in traj.seeds]
     app = application_id(ctx.grid, ctx.key, ctx.first, ctx.last)
-    from bench.logs import foxglove, nav
-    scene = nav.scene_from_json(info, ctx.cell_json)
-    arm = foxglove.arm_scene(info, ctx.cell_json) if scene is None else None
+    view = scenes.view(info, ctx.cell_json)
+    scene = view if isinstance(view, ArenaView) else None
+    arm = view if isinstance(view, LinkView) else None
 
     # Rows go in (step, trial) order: the SDK sorts a chunk by its first timeline by name
     # ("step") unless it is sorted already, which would triple the cost of send_columns.

@@ -16,30 +16,40 @@ Topics, per experiment ``NNN`` of the file (``header.frame_id = "arena"``, ``hea
 - ``/exp/NNN/goal`` ``geometry_msgs/msg/PointStamped``: the first row of each logged trial and
   every change;
 - ``/exp/NNN/cmd_vel`` ``geometry_msgs/msg/Twist``: the command applied at the row (linear.x =
-  v: the action ``v``, else the plant's fixed speed ``v``; angular.z = ω), at the pose rows
-  before a trial's last;
+  v: the scene's speed action, else its fixed speed; angular.z = ω, the scene's turn action),
+  at the pose rows before a trial's last;
 - ``/exp/NNN/reward`` ``std_msgs/msg/Float64``: r_{k+1} of the step taken at that row;
 - ``/exp/NNN/return`` ``std_msgs/msg/Float64``: the trial's return, at the trial's end (every
   trial, as the learning channel of the ``.mcap``).
 
 "Pose rows" are the rows of :mod:`bench.logs.nav`: every row up to ``nav.POSE_ROWS`` rows per
-experiment and file, every ``stride``-th beyond (``shaping --log all``: every 5th), so
-cmd_vel and reward are then samples of every 5th step, not sums. The CDR bytes are packed with
+experiment and file, every ``stride``-th beyond, so cmd_vel and reward are then samples of
+every ``stride``-th step, not sums. The CDR bytes are packed with
 NumPy and compared once per process with mcap-ros2-support's encoder (:func:`check`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from mcap_ros2._dynamic import serialize_dynamic
 
-if TYPE_CHECKING:
-    from bench.logs import JobContext
-    from bench.logs.mcap_log import Batch
-    from bench.runner import Trajectories
+from bench.logs import nav
+from bench.logs.files import JobContext
+from bench.logs.mcap_file import write_file
+from bench.logs.records import (
+    Batch,
+    ChannelSpec,
+    binary,
+    job_metadata,
+    library_id,
+    logged_trials,
+    trial_blocks,
+)
+from bench.logs.scenes import ArenaView
+from bench.runner import Trajectories
 
 SUFFIX = ".ros2.mcap"
 TWIST_TYPE = "geometry_msgs/msg/Twist"
@@ -75,7 +85,6 @@ def check() -> None:
     global _CHECKED
     if _CHECKED:
         return
-    from mcap_ros2._dynamic import serialize_dynamic
     twist = serialize_dynamic(TWIST_TYPE, TWIST_MSGDEF)[TWIST_TYPE]
     f64 = serialize_dynamic(FLOAT64_TYPE, FLOAT64_MSGDEF)[FLOAT64_TYPE]
     want = bytes(twist({"linear": {"x": 0.15, "y": 0.0, "z": 0.0},
@@ -87,35 +96,80 @@ def check() -> None:
     _CHECKED = True
 
 
-def _speed(traj: Trajectories, cell_json: str) -> tuple[int | None, float]:
-    """The action column of v, or the plant's fixed speed (config ``v``, 0 if unknown)."""
-    import json
-    names = list(traj.info["action_names"])
-    if "v" in names:
-        return names.index("v"), 0.0
-    record = json.loads(cell_json) if cell_json else {}
-    cfg = ((record.get("document") or {}).get("plant") or {}).get("config") or {}
-    v = cfg.get("v")
-    return None, float(v) if isinstance(v, (int, float)) else 0.0
+def pose_sources(traj: Trajectories, ctx: JobContext, scene: ArenaView, offset: int
+                ) -> tuple[list[ChannelSpec], Callable[[list[int]], list[Batch]]]:
+    """The ROS 2 pose and goal channels of every experiment (see :mod:`bench.logs.nav`), their
+    channel indices from ``offset``, and the batches of a list of logged trials (in the bag and
+    in the job's ``.mcap``)."""
+    nav.check()
+    info = traj.info
+    B, T, S1, _ = traj.states.shape
+    S = S1 - 1
+    dt_ns = int(round(float(info["dt"]) * 1e9))
+    logged = logged_trials(ctx, T)
+    every = nav.stride(len(logged), S)
+    ks = nav.pose_steps(S, every)
+    st = traj.states
+    # goal rows of every logged trial, and each one's sequence number on its channel
+    gmask = np.stack([nav.goal_rows(st[b][logged][..., scene.goal_x],
+                                    st[b][logged][..., scene.goal_y]) for b in range(B)])
+    gseq = np.cumsum(gmask.reshape(B, -1), axis=1).reshape(gmask.shape) - 1
+    where = {t: i for i, t in enumerate(logged)}
+    channels: list[ChannelSpec] = []
+    for seed in (int(s) for s in traj.seeds):
+        meta = {"experiment": str(seed), "seed": str(seed), "frame_id": nav.FRAME_ID}
+        channels.append(ChannelSpec(f"/exp/{seed:03d}/pose", nav.POSE_TYPE, "ros2msg",
+                                    nav.POSE_MSGDEF.encode(), "cdr",
+                                    {**meta, "every_steps": str(every)}))
+        channels.append(ChannelSpec(f"/exp/{seed:03d}/goal", nav.POINT_TYPE, "ros2msg",
+                                    nav.POINT_MSGDEF.encode(), "cdr", meta))
+
+    def batches(trials: list[int]) -> list[Batch]:
+        out = []
+        tr = np.asarray(trials)
+        li = np.asarray([where[t] for t in trials])
+        for b in range(B):
+            # poses: the rows k in ks of each trial, in (trial, k) order
+            rows = st[b][tr][:, ks]                                     # (nt, nk, n)
+            trial = np.repeat(tr, len(ks))
+            k = np.tile(ks, len(tr))
+            t_ns = ((trial * S + k) * dt_ns).astype(np.uint64)
+            flat = rows.reshape(-1, rows.shape[-1])
+            data = nav.cdr_stamped(t_ns, nav.pose_doubles(flat[:, scene.x], flat[:, scene.y],
+                                                          flat[:, scene.theta]))
+            seq = np.repeat(li, len(ks)) * len(ks) + np.tile(np.arange(len(ks)), len(tr))
+            out.append(Batch(channel=np.full(len(k), offset + 2 * b), log_time=t_ns,
+                             sequence=seq.astype(np.uint32), group=2 * trial,
+                             parts=[binary(data)]))
+            # goals: the first row of each trial and every change
+            m = gmask[b][li]                                            # (nt, S1)
+            ti, kk = np.nonzero(m)
+            trial = tr[ti]
+            t_ns = ((trial * S + kk) * dt_ns).astype(np.uint64)
+            g = st[b][trial, kk]
+            data = nav.cdr_stamped(t_ns, nav.point_doubles(g[:, scene.goal_x],
+                                                           g[:, scene.goal_y]))
+            out.append(Batch(channel=np.full(len(kk), offset + 2 * b + 1), log_time=t_ns,
+                             sequence=gseq[b][li][ti, kk].astype(np.uint32), group=2 * trial,
+                             parts=[binary(data)]))
+        return out
+
+    return channels, batches
 
 
-def write(path: Path, traj: Trajectories, ctx: JobContext, scene: Any) -> dict[str, int]:
+def write(path: Path, traj: Trajectories, ctx: JobContext, scene: ArenaView) -> dict[str, int]:
     """Write the ROS 2 bag of ``traj`` (the job's seeds) to ``path``."""
-    from bench.logs import mcap_log, nav
-    from bench.logs.mcap_log import Batch, ChannelSpec, _binary
     check()
     info = traj.info
     B, T, S1, _ = traj.states.shape
     S = S1 - 1
     dt_ns = int(round(float(info["dt"]) * 1e9))
-    logged = list(range(T)) if ctx.mode == "all" else [T - 1]
+    logged = logged_trials(ctx, T)
     where = {t: i for i, t in enumerate(logged)}
     every = nav.stride(len(logged), S)
     ks = nav.pose_steps(S, every)
     kc = ks[ks < S]  # rows with a step after them
-    pose_channels, pose_batches = mcap_log.nav_sources(traj, ctx, scene, offset=0)
-    omega = list(info["action_names"]).index("omega") if "omega" in info["action_names"] else 0
-    v_col, v_fixed = _speed(traj, ctx.cell_json)
+    pose_channels, pose_batches = pose_sources(traj, ctx, scene, offset=0)
     seeds = [int(s) for s in traj.seeds]
     base = 2 * B
     channels = list(pose_channels)
@@ -140,16 +194,18 @@ def write(path: Path, traj: Trajectories, ctx: JobContext, scene: Any) -> dict[s
         seq = (np.repeat(li, len(kc)) * len(kc) + np.tile(np.arange(len(kc)), len(tr)))
         for b in range(B):
             u = traj.actions[b][trial, k]                                # (N, m)
-            v = u[:, v_col] if v_col is not None else np.full(len(k), v_fixed)
+            v = u[:, scene.speed] if scene.speed is not None else \
+                np.full(len(k), scene.fixed_speed)
             zeros = np.zeros(len(k))
-            twist = cdr_doubles(np.column_stack([v, zeros, zeros, zeros, zeros, u[:, omega]]))
+            w = u[:, scene.turn] if scene.turn is not None else zeros
+            twist = cdr_doubles(np.column_stack([v, zeros, zeros, zeros, zeros, w]))
             out.append(Batch(channel=np.full(len(k), base + 3 * b), log_time=t_ns,
                              sequence=seq.astype(np.uint32), group=2 * trial,
-                             parts=[_binary(twist)]))
+                             parts=[binary(twist)]))
             r = cdr_doubles(traj.rewards[b][trial, k][:, None])
             out.append(Batch(channel=np.full(len(k), base + 3 * b + 1), log_time=t_ns,
                              sequence=seq.astype(np.uint32), group=2 * trial,
-                             parts=[_binary(r)]))
+                             parts=[binary(r)]))
         return out
 
     def returns(trials: list[int]) -> list[Batch]:
@@ -157,21 +213,21 @@ def write(path: Path, traj: Trajectories, ctx: JobContext, scene: Any) -> dict[s
         t_ns = ((tr + 1) * S * dt_ns).astype(np.uint64)
         return [Batch(channel=np.full(len(tr), base + 3 * b + 2), log_time=t_ns,
                       sequence=tr.astype(np.uint32), group=2 * tr + 1,
-                      parts=[_binary(cdr_doubles(traj.returns[b][tr][:, None]))])
+                      parts=[binary(cdr_doubles(traj.returns[b][tr][:, None]))])
                 for b in range(B)]
 
     def blocks() -> Iterator[list[Batch]]:
         per_trial = B * (2 * len(ks) + 2 * len(kc))
         wanted = set(logged)
-        for trials in mcap_log.trial_blocks(T, wanted, per_trial, B):
+        for trials in trial_blocks(T, wanted, per_trial, B):
             here = [t for t in trials if t in wanted]
             yield (steps(here) if here else []) + returns(trials)
 
-    metadata = mcap_log.job_metadata(traj, ctx, scene)
+    metadata = job_metadata(traj, ctx, scene)
     metadata[0][1]["channels"] = ("/exp/NNN/pose (geometry_msgs/msg/PoseStamped), /exp/NNN/goal "
                                   "(geometry_msgs/msg/PointStamped), /exp/NNN/cmd_vel "
                                   "(geometry_msgs/msg/Twist), /exp/NNN/reward and "
                                   "/exp/NNN/return (std_msgs/msg/Float64)")
     with open(path, "wb") as fh:
-        return mcap_log.write_file(fh, channels, blocks(), metadata, profile="ros2",
-                                   library=mcap_log.library_id(ctx.versions, ros2=True))
+        return write_file(fh, channels, blocks(), metadata, profile="ros2",
+                          library=library_id(ctx.versions, ros2=True))

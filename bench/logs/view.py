@@ -10,6 +10,7 @@ without one (no ``DISPLAY`` / ``WAYLAND_DISPLAY`` on Linux) the exact command is
 
 from __future__ import annotations
 
+import json
 import os
 import shlex
 import shutil
@@ -19,7 +20,10 @@ import tempfile
 from pathlib import Path
 
 from bench.errors import ResultsError
-from bench.logs import NAME_RE, log_dir
+from bench.logs import rerun_log, scenes
+from bench.logs.files import NAME_RE, log_dir
+from bench.logs.scenes import ArenaView, LinkView
+from bench.store import read_cell
 
 
 def cell_folders(path: Path) -> list[Path]:
@@ -48,10 +52,6 @@ def recordings(path: Path) -> list[Path]:
 
 def blueprint_file(rrd: Path, experiment: int) -> Path:
     """A ``.rbl`` that selects ``experiment`` in the recording ``rrd`` (same application id)."""
-    import json
-
-    from bench.logs import foxglove, nav, rerun_log
-    from bench.store import read_cell
     m = NAME_RE.match(rrd.name)
     assert m is not None
     first, last = int(m.group(1)), int(m.group(2))
@@ -73,8 +73,9 @@ def blueprint_file(rrd: Path, experiment: int) -> Path:
             raise ResultsError(f"results file {info_file} is corrupt (not a JSON object)",
                                "rerun `rewardlab run` on its grid (with the same --out): it "
                                "rewrites it from the stored data")
-    scene = nav.scene(info, record)
-    arm = foxglove.arm_scene(info, json.dumps(record)) if scene is None else None
+    view = scenes.view(info, json.dumps(record))
+    scene = view if isinstance(view, ArenaView) else None
+    arm = view if isinstance(view, LinkView) else None
     rerun_log.blueprint(app, list(range(first, last + 1)), experiment, scene,
                         arm).save(app, out)
     return out

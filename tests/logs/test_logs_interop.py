@@ -13,7 +13,7 @@ import pytest
 from logs_helpers import log_files, parquet, read_rrd, rewardlab, seed_range
 
 from bench import cli, store
-from bench.logs import foxglove, ros2bag
+from bench.logs import protobuf, ros2bag
 
 T, S, DT_NS = 3, 50, 20_000_000
 NAV = """
@@ -118,12 +118,13 @@ def test_arm_mcap_holds_the_link_in_foxglove_schemas(smoke):
 
 
 def test_foxglove_encoders_equal_the_sdk_and_are_measured():
-    foxglove._CHECKED = False
-    foxglove.check()  # raises if a byte differs from the SDK's encode()
+    protobuf._CHECKED = False
+    protobuf.check()  # raises if a byte differs from the SDK's encode()
     phi = np.linspace(-3, 3, 7)
-    got = foxglove.arm_transforms(np.array([5, 10**9 + 1], dtype=np.uint64), np.array([3, 4]),
-                                  ["a", "bb"], np.array([0, 1, 0, 1, 1, 0, 1]), phi)
-    want = foxglove._sdk_frame_transforms(5, ["a", "bb", "a"], phi[:3])
+    got = protobuf.transforms_about_y(np.array([5, 10**9 + 1], dtype=np.uint64),
+                                      np.array([3, 4]), "arm", ["a", "bb"],
+                                      np.array([0, 1, 0, 1, 1, 0, 1]), phi)
+    want = protobuf.sdk_transforms_about_y(5, "arm", ["a", "bb", "a"], phi[:3])
     assert got[0].as_py() == want
 
 

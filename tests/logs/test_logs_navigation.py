@@ -1,4 +1,4 @@
-"""Navigation logs (bench.logs.nav): a small shaping-like grid through ``bench.cli.main``, the
+"""Navigation logs (bench.logs.nav): a small continuing-navigation grid through ``bench.cli.main``, the
 ROS 2 pose/goal messages read back with mcap-ros2-support's decoder and the 2-D points and
 paths read back with ``rerun.chunk.RrdReader``, compared with the Parquet states."""
 
@@ -12,7 +12,7 @@ import pytest
 from logs_helpers import parquet, read_rrd, rerun_cli, seed_range
 
 from bench import cli, store
-from bench.logs import JobContext, mcap_log, nav, rerun_log
+from bench.logs import JobContext, mcap_log, nav, rerun_log, scenes
 
 GRID = """
 name = "navlog"
@@ -223,16 +223,20 @@ def test_long_schedules_decimate_the_poses(nav_run, tmp_path, monkeypatch):
     assert all(m[2] >= (T - 1) * S * DT_NS for m in poses)
 
 
-def test_scene_detection():
-    arm = {"state_names": ["theta", "omega"]}
-    assert nav.scene(arm, None) is None
-    info = {"state_names": ["x", "y", "theta", "goal_x", "goal_y", "goal_d0"]}
+def test_the_plant_describes_its_arena():
     record = {"document": {"plant": {"name": "unicycle", "config": {
-        "arena": 3.0, "obstacles": True, "obstacle_radius": 0.1, "goal_radius": 0.25}}}}
-    sc = nav.scene(info, record)
+        "arena": 3.0, "goal_range": 1.0, "obstacles": True, "obstacle_radius": 0.1,
+        "goal_radius": 0.25}}}}
+    info = {"state_names": ["x", "y", "theta", "goal_x", "goal_y", "goal_d0"],
+            "action_names": ["omega"]}
+    sc = scenes.view(info, json.dumps(record))
+    assert isinstance(sc, scenes.ArenaView)
     assert (sc.x, sc.y, sc.theta, sc.goal_x, sc.goal_y) == (0, 1, 2, 3, 4)
     assert sc.half == 1.5 and sc.goal_radius == 0.25
     assert sorted(sc.obstacles) == sorted((a, b, 0.1) for a, b in
                                           ((0.6, 0.6), (-0.6, 0.6), (-0.6, -0.6), (0.6, -0.6)))
-    assert nav.scene(info, None).half is None  # poses without a known arena
+    assert (sc.turn, sc.speed, sc.fixed_speed) == (0, None, 0.15)
+    record["document"]["plant"]["config"].update(obstacles=False, control="omega_v")
+    sc = scenes.view({**info, "action_names": ["omega", "v"]}, json.dumps(record))
+    assert sc.obstacles == () and (sc.turn, sc.speed) == (0, 1)
     nav.check()  # the columnar CDR is mcap-ros2-support's
