@@ -120,9 +120,10 @@ def same(a: dict, b: dict) -> bool:
 
 
 def originals(tmp_path_factory, edits: dict, grid_of) -> dict:
-    """The unedited code's results of every cell the edits use (from a copy of the project,
-    so that it runs exactly as the edited copies do)."""
-    project = copy_project(tmp_path_factory.mktemp("original"))
+    """The unedited code's results of every cell the edits use, run from the project itself:
+    its kernels are then compiled into the project's own cache (the rest of the suite uses
+    them too), from which every edited copy takes what its edit leaves alone."""
+    project = ROOT
     cells = sorted({(learner, reward) for *_, learner, reward in edits.values()})
     out = tmp_path_factory.mktemp("original-results")
     return {cell: run(project, grid_of(*cell), out / "-".join(cell)) for cell in cells}
