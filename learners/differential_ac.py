@@ -15,8 +15,8 @@ the gradients are accumulated in z_w ← γλ_w z_w + ∇v̂(S), z_θ ← γλ_�
 the differential learner) and w, θ move by α δ z.
 
 Function approximation, all linear in the same features φ(S) (:mod:`learners.tiles`: by
-default 8 tilings of 8 × 8 tiles over every observation column, periodic where the spec says
-``wrap``, plus a bias), so ∇v̂ = φ:
+default 8 tilings of 8 × 8 tiles over every observation column, periodic where the observation
+spec says ``wrap``, plus a bias), so ∇v̂ = φ:
 
 - critic v̂(S) = w · φ(S);
 - actor: a Gaussian per action dimension with mean μ = c + h tanh(θ_μ · φ(S)) (c, h the centre

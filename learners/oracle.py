@@ -112,8 +112,8 @@ class OracleConfig:
     convergence table (``python -m learners.oracle --convergence``; see docs/oracle.md)."""
 
     gamma: float = 0.97
-    """Discount factor γ of Eq. (1): 0.97, the learner's γ (spec mlac.md, "γ = 0.97", from the
-    author's code). The grid's ``discount`` only weights the stored discounted return."""
+    """Discount factor γ of Eq. (1): 0.97, the learner's γ (``docs/design.md``, "Parameters",
+    from the author's code). The grid's ``discount`` only weights the stored discounted return."""
     points: tuple[int, ...] = (256, 257)
     """Grid nodes per state dimension (one value for all, or one per dimension). Arm: φ, ω.
     Odd counts over a symmetric range put a node at 0; a multiple of 4 for φ puts one at π/2."""

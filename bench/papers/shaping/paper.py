@@ -1,6 +1,6 @@
 """The reward-shaping paper's claims glue (``000_67690eca70a05920``): cells, metrics and its
 own claim kinds for ``bench/papers/shaping/claims.toml``. The paper gives no numbers: claims
-N1–N3 and every threshold are ours (``shared/specs/navigation.md``).
+N1–N3 and every threshold are ours (``docs/design.md``, "Navigation").
 
 Cells hold per-block event counts, returns and learner diagnostics only (the grid stores every
 state of every step; nothing here loads whole trajectories). The final window is the last
