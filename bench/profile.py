@@ -25,7 +25,9 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from learners.llr import _new_scratch, _query_row, _update_row
+from learners.llr.query import _query_row
+from learners.llr.scratch import _new_scratch
+from learners.llr.update import _update_row
 from plants.arm import _step_row
 from rewards.arm import _setpoint_row
 

@@ -1,10 +1,10 @@
 """Model-learning actor-critic (MLAC) with LLR actor, critic and process model.
 
-Grondman et al. 2012, as run by Engel et al. (``001_04568ab9104054c1``); spec ``mlac.md``,
-"One MLAC step", parameters from libacrl (``examples/mlac_llr.cpp``,
+Grondman et al. 2012, as run by Engel et al. (``001_04568ab9104054c1``); the design note
+``docs/design.md``, "One MLAC step", parameters from libacrl (``examples/mlac_llr.cpp``,
 ``src/algorithms/acrl_actorcritic.cpp``).
 
-The spec's step k maps onto the runner's ``act`` → plant → reward → ``update`` as follows:
+The note's step k maps onto the runner's ``act`` → plant → reward → ``update`` as follows:
 
 - ``act(x_k)`` (step 1 and step 8 of the previous step): u_pol = sat(π̂(x_k)) (libacrl computes
   π̂(x_{k+1}) at the end of step k − 1 and saturates it at the start of step k; the actor does
@@ -46,26 +46,26 @@ from learners.sac import (ActorCritic, ActorCriticState, SacConfig, _critic_at_n
 @dataclass(frozen=True)
 class MlacConfig(SacConfig):
     """MLAC parameters: the SAC ones (actor, critic, exploration) and the process model row of
-    the spec's parameter table."""
+    the parameter table of ``docs/design.md``."""
 
     model_size: int = 100
-    """Process model memory size N (spec table; ``mlac_llr.cpp``: ``process_size = 100``)."""
+    """Process model memory size N (design table; ``mlac_llr.cpp``: ``process_size = 100``)."""
     model_neighbours: int = 10
-    """Process model neighbourhood K (spec table; ``mlac_llr.cpp``: ``process_neigh = 10``)."""
+    """Process model neighbourhood K (design table; ``mlac_llr.cpp``: ``process_neigh = 10``)."""
     model_alpha: float = 0.0
-    """Process model learning rate α (spec table; ``mlac_llr.cpp``: ``process_alpha = 0``, the
+    """Process model learning rate α (design table; ``mlac_llr.cpp``: ``process_alpha = 0``, the
     samples are true values)."""
     model_lambda: float = 0.0
-    """Process model trace λ (spec table; ``mlac_llr.cpp``: ``processcfg_llr->lambda = 0``)."""
+    """Process model trace λ (design table; ``mlac_llr.cpp``: ``processcfg_llr->lambda = 0``)."""
     model_robust: bool = False
-    """Process model robust fallback (spec table; ``mlac_llr.cpp``: ``robust = 0``)."""
+    """Process model robust fallback (design table; ``mlac_llr.cpp``: ``robust = 0``)."""
     model_score: Literal["distance", "misfit"] = "misfit"
-    """Process model redundancy score (spec table; ``mlac_llr.cpp``: ``measure = 1``, misfit)."""
+    """Process model redundancy score (design table; ``mlac_llr.cpp``: ``measure = 1``, misfit)."""
     model_weights: tuple[float, ...] = (1.0, 0.1, 1.0)
-    """Distance weights W on (φ, ω, u) (spec table; ``mlac_llr.cpp``: ``proweighting`` =
+    """Distance weights W on (φ, ω, u) (design table; ``mlac_llr.cpp``: ``proweighting`` =
     diag(1, .1, 1))."""
     saturation_guard: float = 0.92
-    """∂f̂/∂u = 0 when u_pol is beyond this fraction of its bounds (spec step 4;
+    """∂f̂/∂u = 0 when u_pol is beyond this fraction of its bounds (design step 4;
     ``acrl_actorcritic.cpp``: ``satbound`` = 0.92 · ``inputbound``)."""
 
     def __post_init__(self) -> None:
@@ -131,7 +131,8 @@ class MlacState(NamedTuple):
 
 
 class Mlac(ActorCritic):
-    """Model-learning actor-critic (spec "One MLAC step"); see the module docstring."""
+    """Model-learning actor-critic (``docs/design.md``, "One MLAC step"); see the module
+    docstring."""
 
     Config = MlacConfig
     VERSION = "2"  # 2: LLR fits by the centred normal equations (llr._fit_beta)
@@ -202,7 +203,7 @@ def _mlac_reset_row(s, b, trial, explore):  # pragma: no cover - jit
 
 @kernels.inline
 def _mlac_update_row(s, b, x, u, r, x_next, events, explore, diag):  # pragma: no cover - jit
-    """Spec "One MLAC step", steps 3–9, on row b (see the module docstring)."""
+    """``docs/design.md``, "One MLAC step", steps 3–9, on row b (see the module docstring)."""
     n = x.shape[0]
     m = u.shape[0]
     u_pol = s.u_pol[b]

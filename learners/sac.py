@@ -34,53 +34,57 @@ import numpy as np
 from bench import kernels
 from bench.errors import ConfigError
 from bench.types import ArraySpec, Reward, Transition, clip_kernel
-from learners.llr import (LLR, LLRSpec, Memory, Query, _query_row, _query_row_spare,
-                          _requery_row, query_buffers, query_into, row_scratch, update_from)
+from learners.llr import (LLR, LLRSpec, Memory, Query, query_buffers, query_into, row_scratch,
+                          update_from)
+from learners.llr.query import _query_row, _query_row_spare, _requery_row
 
 
 @dataclass(frozen=True)
 class SacConfig:
-    """SAC parameters: the actor and critic rows of the spec's parameter table."""
+    """SAC parameters: the actor and critic rows of the parameter table of ``docs/design.md``
+    ("design table" below)."""
 
     gamma: float = 0.97
-    """Discount factor γ (spec; libacrl ``examples/mlac_llr.cpp``: ``rlcfg->gamma = 0.97``)."""
+    """Discount factor γ (design note; libacrl ``examples/mlac_llr.cpp``:
+    ``rlcfg->gamma = 0.97``)."""
     sigma: float = 1.0
-    """Exploration σ [action units, V] of Δu ~ N(0, σ²) (spec; ``mlac_llr.cpp``: ``esigma = 1``)."""
+    """Exploration σ [action units, V] of Δu ~ N(0, σ²) (design note; ``mlac_llr.cpp``:
+    ``esigma = 1``)."""
     explore_every: int = 1
-    """Explore on steps k with k % explore_every == 0 (spec: every step, as in the paper;
+    """Explore on steps k with k % explore_every == 0 (design note: every step, as in the paper;
     ``mlac_llr.cpp`` used ``erate = 3``)."""
     actor_size: int = 2000
-    """Actor memory size N (spec table; ``mlac_llr.cpp``: ``actor_size = 2000``)."""
+    """Actor memory size N (design table; ``mlac_llr.cpp``: ``actor_size = 2000``)."""
     actor_neighbours: int = 25
-    """Actor neighbourhood K (spec table; ``mlac_llr.cpp``: ``actor_neigh = 25``)."""
+    """Actor neighbourhood K (design table; ``mlac_llr.cpp``: ``actor_neigh = 25``)."""
     actor_alpha: float = 0.05
-    """Actor learning rate α (spec table; ``mlac_llr.cpp``: ``actor_alpha = 0.05``)."""
+    """Actor learning rate α (design table; ``mlac_llr.cpp``: ``actor_alpha = 0.05``)."""
     actor_lambda: float = 0.0
-    """Actor trace λ (spec table; ``mlac_llr.cpp``: ``actorcfg_llr->lambda = 0``)."""
+    """Actor trace λ (design table; ``mlac_llr.cpp``: ``actorcfg_llr->lambda = 0``)."""
     actor_robust: bool = True
-    """Actor robust fallback (spec table; ``mlac_llr.cpp``: ``robust = 1``)."""
+    """Actor robust fallback (design table; ``mlac_llr.cpp``: ``robust = 1``)."""
     actor_score: Literal["distance", "misfit"] = "distance"
-    """Actor redundancy score (spec table; ``mlac_llr.cpp``: ``measure = 2``, distance)."""
+    """Actor redundancy score (design table; ``mlac_llr.cpp``: ``measure = 2``, distance)."""
     critic_size: int = 2000
-    """Critic memory size N (spec table; ``mlac_llr.cpp``: ``critic_size = 2000``)."""
+    """Critic memory size N (design table; ``mlac_llr.cpp``: ``critic_size = 2000``)."""
     critic_neighbours: int = 15
-    """Critic neighbourhood K (spec table; ``mlac_llr.cpp``: ``critic_neigh = 15``)."""
+    """Critic neighbourhood K (design table; ``mlac_llr.cpp``: ``critic_neigh = 15``)."""
     critic_alpha: float = 0.3
-    """Critic learning rate α (spec table; ``mlac_llr.cpp``: ``critic_alpha = .3``)."""
+    """Critic learning rate α (design table; ``mlac_llr.cpp``: ``critic_alpha = .3``)."""
     critic_lambda: float = 0.65
-    """Critic trace λ; traces decay by γλ (spec table; ``mlac_llr.cpp``: ``lambda = 0.65``)."""
+    """Critic trace λ; traces decay by γλ (design table; ``mlac_llr.cpp``: ``lambda = 0.65``)."""
     critic_robust: bool = True
-    """Critic robust fallback (spec table; ``mlac_llr.cpp``: ``robust = 1``)."""
+    """Critic robust fallback (design table; ``mlac_llr.cpp``: ``robust = 1``)."""
     critic_score: Literal["distance", "misfit"] = "distance"
-    """Critic redundancy score (spec table; ``mlac_llr.cpp``: ``measure = 2``, distance)."""
+    """Critic redundancy score (design table; ``mlac_llr.cpp``: ``measure = 2``, distance)."""
     state_weights: tuple[float, ...] = (1.0, 0.1)
-    """Distance weights W on the state (φ, ω) of actor and critic (spec table;
+    """Distance weights W on the state (φ, ω) of actor and critic (design table;
     ``mlac_llr.cpp``: ``weighting`` = diag(1, .1))."""
     wrap_angles: bool = True
-    """Actor and critic wrap the plant's angle columns (spec table, wrap φ; ``mlac_llr.cpp``:
+    """Actor and critic wrap the plant's angle columns (design table, wrap φ; ``mlac_llr.cpp``:
     ``wrapping`` = (1, 0))."""
     score_decay: float = 0.95
-    """Neighbour score update m_i ← c m_i + (1 − c) s_i (spec, LLR insert step 2;
+    """Neighbour score update m_i ← c m_i + (1 − c) s_i (design note, LLR insert step 2;
     ``src/fapprox/acrl_loclinreg.cpp``: ``.95*m + .05*s``)."""
 
     def __post_init__(self) -> None:
@@ -223,7 +227,7 @@ class ActorCritic:
         if model is not None:
             self.model = model
         self._noise = GaussianStream(rngs, m)
-        self._init_rngs = list(init_rngs)  # unused: memories start empty (spec)
+        self._init_rngs = list(init_rngs)  # unused: memories start empty (design note)
         self._active = np.ones(B, dtype=bool)
         self._x_act: np.ndarray | None = None
         # The reward's ∂ρ/∂u (MLAC step 5) through its kernel; a reward without one gives it
@@ -261,7 +265,7 @@ class ActorCritic:
     # -- Learner protocol -------------------------------------------------------------------
 
     def reset_trial(self, trial: int, explore: bool) -> None:
-        """Traces reset at the start of every trial (spec); memories persist."""
+        """Traces reset at the start of every trial (design note); memories persist."""
         kernels.reset_rows(self._kernel(), self.batch, trial, explore)
         self._x_act = None
 
@@ -449,7 +453,7 @@ def _sac_update_row(s, b, x, u, r, x_next, events, explore, diag):  # pragma: no
 
 
 class Sac(ActorCritic):
-    """Standard actor-critic with LLR actor and critic (spec "SAC baseline")."""
+    """Standard actor-critic with LLR actor and critic (``docs/design.md``, "SAC baseline")."""
 
     Config = SacConfig
     VERSION = "2"  # 2: LLR fits by the centred normal equations (llr._fit_beta)

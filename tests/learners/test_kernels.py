@@ -14,6 +14,10 @@ import pytest
 
 from bench.seeding import Role, generators
 from learners import llr as L
+from learners.llr.index import _INDEX_MIN_N, _IX_HEAD
+from learners.llr.query import _query_row, _query_row_spare, _requery_row
+from learners.llr.scratch import _new_scratch
+from learners.llr.update import _update_row
 from learners.differential_ac import DifferentialAC, DifferentialConfig
 from learners.sac import GaussianStream
 from plants.unicycle import Unicycle, UnicycleConfig
@@ -51,7 +55,7 @@ def test_take_noise_equals_draws(control):
     np.testing.assert_array_equal(a._draw(), b._draw())
 
 
-NOIX = np.zeros(L._IX_HEAD, dtype=np.int64)
+NOIX = np.zeros(_IX_HEAD, dtype=np.int64)
 """No spatial index (state ``_IX_OFF``): the full scan, whose distances the requery reuses."""
 
 
@@ -77,8 +81,8 @@ def _query(llr, q, sc, ix=NOIX, spare=None):
            np.zeros(S))
     args = (llr.XT[0], ix, llr.Y[0], int(llr.fill[0]), q, llr._W, llr._wrap, True, False, K)
     if spare is None:
-        return L._query_row(*args, *out, sc), out
-    cnt, st, sel = L._query_row_spare(*args, spare, *out, sc)
+        return _query_row(*args, *out, sc), out
+    cnt, st, sel = _query_row_spare(*args, spare, *out, sc)
     return (cnt, st), out, sel
 
 
@@ -93,9 +97,9 @@ def test_requery_equals_a_fresh_query_after_one_update(N, fill, indexed, spare):
     neighbour kept by the previous query (``_query_row_spare``), always the merge."""
     rng = np.random.default_rng(N + fill)
     llr = _critic(rng, N, fill)
-    assert llr._indexed == (N >= L._INDEX_MIN_N)
+    assert llr._indexed == (N >= _INDEX_MIN_N)
     ix = llr.IX[0] if indexed else NOIX
-    sc = L._new_scratch(N, 15, 2, 1)
+    sc = _new_scratch(N, 15, 2, 1)
     moved_neighbour = 0
     for step in range(150):
         q = np.array([rng.uniform(-np.pi, np.pi), rng.uniform(-8, 8)])
@@ -106,8 +110,8 @@ def test_requery_equals_a_fresh_query_after_one_update(N, fill, indexed, spare):
         prev_n = int(llr.fill[0])
         # the critic update of step k, at a point near q (often a neighbour's slot moves)
         x = q + rng.normal(0, 0.05, 2)
-        (cx, sx), qx = _query(llr, x, L._new_scratch(N, 15, 2, 1), ix)
-        slot, n = L._update_row(llr.XT[0], ix, llr._W, llr.Y[0], llr.score[0], llr.trace[0],
+        (cx, sx), qx = _query(llr, x, _new_scratch(N, 15, 2, 1), ix)
+        slot, n = _update_row(llr.XT[0], ix, llr._W, llr.Y[0], llr.score[0], llr.trace[0],
                                 prev_n,
                                 int(llr.last[0]), np.array([0.3]), x, np.array([0.5]), False,
                                 0.95, 0.05, llr.spec.trace_decay, 0.3, llr._low, llr._high,
@@ -115,9 +119,9 @@ def test_requery_equals_a_fresh_query_after_one_update(N, fill, indexed, spare):
         llr.fill[0], llr.last[0] = n, slot
         moved_neighbour += slot in prev[2][:min(prev_n, 15)]
         # step k + 1: the query at the same point, fresh and brought up to date
-        (c1, s1), fresh = _query(llr, q, L._new_scratch(N, 15, 2, 1))     # the scan
+        (c1, s1), fresh = _query(llr, q, _new_scratch(N, 15, 2, 1))     # the scan
         re = (np.zeros(1), np.zeros((2, 1)), prev[2].copy(), np.zeros((15, 1)), prev[4].copy())
-        c2, s2 = L._requery_row(llr.XT[0], ix, llr.Y[0], n, q, llr._W, llr._wrap, True, False,
+        c2, s2 = _requery_row(llr.XT[0], ix, llr.Y[0], n, q, llr._W, llr._wrap, True, False,
                                 15, *re, sc, prev_n, slot, sel)
         assert (c1, s1) == (c2, s2)
         for a, b in zip(fresh, re):

@@ -16,6 +16,12 @@ from hypothesis import strategies as st
 
 from bench.types import wrap_angle
 from learners import llr as L
+from learners.llr.angles import _wrap
+from learners.llr.fit import (_fit_beta, _fit_beta_21, _fit_beta_any, _fit_row_21, _fit_row_any,
+                              _lstsq_rows)
+from learners.llr.scratch import _new_scratch
+from learners.llr.search import _select
+from learners.llr.update import _argmin, _argmin_scan
 from learners.llr import LLR, LLRSpec
 
 PI = math.pi
@@ -235,7 +241,7 @@ def test_wrap_matches_reference_and_bench():
     values = np.concatenate([rng.uniform(-12, 12, 2000), rng.uniform(-3.3, 3.3, 2000),
                              [PI, -PI, 3 * PI, -3 * PI, 2 * PI, -2 * PI, 0.0, 1e-300,
                               np.nextafter(PI, 4), np.nextafter(-PI, -4), 5 * PI, -5 * PI]])
-    ours = np.array([L._wrap(v) for v in values])
+    ours = np.array([_wrap(v) for v in values])
     assert np.all(ours > -PI) and np.all(ours <= PI)
     np.testing.assert_array_equal(ours, [ref_wrap(v) for v in values])
     np.testing.assert_allclose(ours, wrap_angle(values), rtol=0, atol=1e-14)
@@ -246,7 +252,7 @@ def _lstsq(A, Y):
     k, p = A.shape
     m = Y.shape[1]
     beta = np.zeros((p, m))
-    L._lstsq_rows(A, Y.copy(), k, p, m, np.zeros((k, p)), np.zeros((p, p)), np.zeros((p, p)),
+    _lstsq_rows(A, Y.copy(), k, p, m, np.zeros((k, p)), np.zeros((p, p)), np.zeros((p, p)),
                   beta)
     return beta
 
@@ -256,7 +262,7 @@ def _fit(A, Y):
     k, p = A.shape
     m = Y.shape[1]
     beta = np.zeros((p, m))
-    L._fit_beta(A, Y.copy(), k, p, m, np.zeros((k, p)), np.zeros((p, p)), np.zeros((p, p)),
+    _fit_beta(A, Y.copy(), k, p, m, np.zeros((k, p)), np.zeros((p, p)), np.zeros((p, p)),
                 beta, np.zeros(p - 1 + m))
     return beta
 
@@ -364,11 +370,11 @@ def _fit_both(A, y):
     """β of ``_fit_beta_21`` and of the general ``_fit_beta_any`` for regressors A (k, 3)."""
     k = A.shape[0]
     out = []
-    for fit in (L._fit_beta_21, L._fit_beta_any):
+    for fit in (_fit_beta_21, _fit_beta_any):
         beta = np.full((3, 1), np.nan)
         args = (A.copy(), y.copy(), k, 3, 1, np.zeros((k, 3)), np.zeros((3, 3)),
                 np.zeros((3, 3)), beta)
-        fit(*args) if fit is L._fit_beta_21 else fit(*args, np.zeros(3))
+        fit(*args) if fit is _fit_beta_21 else fit(*args, np.zeros(3))
         out.append(beta)
     return out
 
@@ -415,8 +421,8 @@ def test_fit_row_of_two_inputs_and_one_output_is_the_general_kernel_bit_for_bit(
     wrap = np.array(wrap, dtype=np.bool_)
     meas = rng.uniform(0, 1, 30)                  # the selection's distances, kept unless misfit
     results = []
-    for fit_row in (L._fit_row_21, L._fit_row_any):
-        sc = L._new_scratch(N, 30, 2, 1)
+    for fit_row in (_fit_row_21, _fit_row_any):
+        sc = _new_scratch(N, 30, 2, 1)
         calls = []
         for _ in range(2):                        # the second call may reuse β
             out = (np.zeros(1), np.zeros((2, 1)), nb.copy(), np.zeros((30, 1)),
@@ -456,8 +462,8 @@ def test_lowest_score_slot_is_the_first_smallest(values, n, seed):
     s = np.array(values) if n < len(values) else np.concatenate(
         [rng.choice(values, n - len(values)), values])
     rng.shuffle(s)
-    assert L._argmin(s, len(s)) == _first_lowest(s)
-    assert L._argmin_scan(s, len(s)) == _first_lowest(s)
+    assert _argmin(s, len(s)) == _first_lowest(s)
+    assert _argmin_scan(s, len(s)) == _first_lowest(s)
 
 
 # --------------------------------------------------------------------------------------------
@@ -481,7 +487,7 @@ def test_selection_prefilter_equals_a_full_sort(kk):
             dist = rng.choice(rng.uniform(0, 1, 7), n)
         meas = np.zeros(kk)
         nb = np.zeros(kk, dtype=np.int64)
-        got = L._select(dist, n, kk, meas, nb, np.zeros(n))
+        got = _select(dist, n, kk, meas, nb, np.zeros(n))
         want = sorted(range(n), key=lambda i: (dist[i], i))[:kk]
         assert got == kk
         assert list(nb) == want

@@ -15,6 +15,9 @@ import numpy as np
 import pytest
 
 from learners import llr as L
+from learners.llr.angles import _wrap
+from learners.llr.index import (_GRID_U, _GRID_V, _INDEX_MIN_N, _IX_BUILD, _IX_HEAD, _IX_OFF,
+                                _IX_ON, _cell, index_size, indexable)
 
 K = 15
 
@@ -40,9 +43,9 @@ def _pair(N: int, X: np.ndarray, K: int = K) -> tuple[L.LLR, L.LLR]:
         llr.fill[0] = n
         llr.last[0] = n - 1
         if not indexed:
-            llr.IX[:, 0] = L._IX_OFF
+            llr.IX[:, 0] = _IX_OFF
         pair.append(llr)
-    assert pair[0]._indexed and pair[0].IX[0, 0] == L._IX_BUILD
+    assert pair[0]._indexed and pair[0].IX[0, 0] == _IX_BUILD
     return pair[0], pair[1]
 
 
@@ -56,7 +59,7 @@ def _assert_same(a: L.LLRQuery, b: L.LLRQuery) -> None:
 
 
 def _h() -> float:
-    return 2 * np.pi / L._GRID_U                      # the cell side (weights (1, 0.1))
+    return 2 * np.pi / _GRID_U                      # the cell side (weights (1, 0.1))
 
 
 def _memories(rng, N: int):
@@ -71,8 +74,8 @@ def _memories(rng, N: int):
                                              rng.uniform(-5, 5, N - 2 * (N // 3))])])
     yield "lumps", lumps
     # On the cell boundaries: every φ a multiple of 2π/G_U, every ω of h/0.1 (ties galore).
-    grid = np.column_stack([(rng.integers(0, L._GRID_U, N) * h - np.pi),
-                            rng.integers(-L._GRID_V, L._GRID_V, N) * (h / 0.1)])
+    grid = np.column_stack([(rng.integers(0, _GRID_U, N) * h - np.pi),
+                            rng.integers(-_GRID_V, _GRID_V, N) * (h / 0.1)])
     yield "boundaries", grid
     # Far beyond the rows (clamped into the outermost ones) and at the ±π seam.
     wide = np.column_stack([rng.choice([np.pi, -np.pi + 1e-12, 3.14159], N),
@@ -96,8 +99,8 @@ def _queries(rng, X: np.ndarray, count: int):
             yield np.array([rng.uniform(-3 * np.pi, 3 * np.pi) + 2 * np.pi * rng.integers(-3, 4),
                             rng.uniform(-10, 10)])
         elif kind == 3:                                                # on a cell boundary
-            yield np.array([rng.integers(0, L._GRID_U) * h - np.pi,
-                            rng.integers(-L._GRID_V, L._GRID_V) * h / 0.1])
+            yield np.array([rng.integers(0, _GRID_U) * h - np.pi,
+                            rng.integers(-_GRID_V, _GRID_V) * h / 0.1])
         elif kind == 4:                                                # near a sample
             yield X[rng.integers(len(X))] + rng.normal(0, 0.02, 2)
         else:                                                          # far away
@@ -113,8 +116,8 @@ def test_index_query_equals_the_full_scan(N, n):
             qa = a.query(q[None])
             qb = b.query(q[None])
             _assert_same(qa, qb)
-        assert a.IX[0, 0] == L._IX_ON, kind                # the index was built and used
-        assert b.IX[0, 0] == L._IX_OFF
+        assert a.IX[0, 0] == _IX_ON, kind                # the index was built and used
+        assert b.IX[0, 0] == _IX_OFF
 
 
 def test_index_follows_updates_and_replacements():
@@ -125,7 +128,7 @@ def test_index_follows_updates_and_replacements():
     a, b = _pair(2000, X)
     x = np.array([0.0, 0.0])
     for step in range(1200):                                # fills, then replaces
-        x = np.array([L._wrap(x[0] + rng.normal(0, 0.2)), np.clip(x[1] + rng.normal(0, 1), -9, 9)])
+        x = np.array([_wrap(x[0] + rng.normal(0, 0.2)), np.clip(x[1] + rng.normal(0, 1), -9, 9)])
         err = np.array([[rng.normal()]])
         y = np.array([[rng.normal()]])
         sa = a.update(err, x[None], y)
@@ -137,7 +140,7 @@ def test_index_follows_updates_and_replacements():
     np.testing.assert_array_equal(a.XT, b.XT)
     np.testing.assert_array_equal(a.Y, b.Y)
     np.testing.assert_array_equal(a.score, b.score)
-    assert a.IX[0, 0] == L._IX_ON and int(a.fill[0]) == 2000
+    assert a.IX[0, 0] == _IX_ON and int(a.fill[0]) == 2000
 
 
 def test_index_lists_hold_every_sample_once_in_its_cell():
@@ -149,17 +152,17 @@ def test_index_lists_hold_every_sample_once_in_its_cell():
         x = np.array([[rng.uniform(-np.pi, np.pi), rng.uniform(-8, 8)]])
         a.update(np.array([[0.1]]), x, np.array([[0.0]]))
     ix, n, N = a.IX[0], int(a.fill[0]), a.spec.capacity
-    C = L._GRID_U * L._GRID_V
+    C = _GRID_U * _GRID_V
     seen = []
     for c in range(C):
-        i = ix[L._IX_HEAD + c]
+        i = ix[_IX_HEAD + c]
         prev = -1
         while i >= 0:
-            assert ix[L._IX_HEAD + C + N + i] == prev          # the back link
-            assert ix[L._IX_HEAD + C + 2 * N + i] == c
-            assert L._cell(a.XT[0, 0, i], a.XT[0, 1, i], a._W, L._GRID_U, L._GRID_V) == c
+            assert ix[_IX_HEAD + C + N + i] == prev          # the back link
+            assert ix[_IX_HEAD + C + 2 * N + i] == c
+            assert _cell(a.XT[0, 0, i], a.XT[0, 1, i], a._W, _GRID_U, _GRID_V) == c
             seen.append(int(i))
-            prev, i = i, ix[L._IX_HEAD + C + i]
+            prev, i = i, ix[_IX_HEAD + C + i]
     assert sorted(seen) == list(range(n))
 
 
@@ -169,13 +172,13 @@ def test_a_non_finite_sample_switches_the_index_off_and_the_results_stay_the_sca
     a, b = _pair(1000, X)
     q = np.array([[0.3, 1.0]])
     _assert_same(a.query(q), b.query(q))
-    assert a.IX[0, 0] == L._IX_ON
+    assert a.IX[0, 0] == _IX_ON
     for llr in (a, b):
         llr.update(np.array([[0.1]]), np.array([[np.nan, 0.0]]), np.array([[1.0]]))
-    assert a.IX[0, 0] == L._IX_OFF
+    assert a.IX[0, 0] == _IX_OFF
     _assert_same(a.query(q), b.query(q))
     a.reset()
-    assert a.IX[0, 0] == L._IX_BUILD
+    assert a.IX[0, 0] == _IX_BUILD
 
 
 def test_reindex_after_writing_the_inputs_directly():
@@ -192,8 +195,8 @@ def test_reindex_after_writing_the_inputs_directly():
 
 
 def test_small_or_other_memories_are_not_indexed():
-    assert not L.indexable(L._INDEX_MIN_N - 1, 2, (True, False), (1.0, 0.1))
-    assert not L.indexable(2000, 3, (True, False, False), (1.0, 0.1, 1.0))
-    assert not L.indexable(2000, 2, (False, False), (1.0, 0.1))
-    assert not L.indexable(2000, 2, (True, False), (1.0, 0.0))
-    assert L.index_size(100, 3, (True, False, False), (1.0, 1.0, 1.0)) == L._IX_HEAD
+    assert not indexable(_INDEX_MIN_N - 1, 2, (True, False), (1.0, 0.1))
+    assert not indexable(2000, 3, (True, False, False), (1.0, 0.1, 1.0))
+    assert not indexable(2000, 2, (False, False), (1.0, 0.1))
+    assert not indexable(2000, 2, (True, False), (1.0, 0.0))
+    assert index_size(100, 3, (True, False, False), (1.0, 1.0, 1.0)) == _IX_HEAD
