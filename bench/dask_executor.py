@@ -11,16 +11,23 @@ executor: the job function and the seeds are the same.
 
 from __future__ import annotations
 
+import asyncio
 import os
+import socket
 from collections.abc import Callable
 from typing import Any
+from urllib.parse import urlparse
 
 from bench.errors import RewardlabError
+from bench.jobs import THREAD_VARS, JobOutcome, one_blas_thread
+from bench.worker import execute_job
 
 INSTALL_HINT = "install the extra: pip install 'rewardlab[dask]'"
 
 
-def _require_distributed() -> Any:
+def require_distributed() -> Any:
+    """``distributed``, imported here rather than at the top: it is an optional extra, and
+    importing it costs every run on the local executor (and ``rewardlab --help``) its start-up."""
     try:
         import distributed
     except ImportError:
@@ -41,8 +48,6 @@ def check_scheduler(address: str, timeout: float = PROBE_TIMEOUT_S) -> None:
     follows, so a server that never answers it (an HTTP server) hangs the client forever. The
     probe asks for the scheduler's identity over Dask's own protocol, all of it (connect,
     handshake, reply) bounded by ``timeout`` seconds."""
-    import socket
-    from urllib.parse import urlparse
     bad = RewardlabError(f"scheduler address '{address}' is not tcp://HOST:PORT",
                          "give e.g. --scheduler tcp://127.0.0.1:8786")
     url = urlparse(address if "://" in address else f"tcp://{address}")
@@ -70,8 +75,7 @@ def check_scheduler(address: str, timeout: float = PROBE_TIMEOUT_S) -> None:
 
 def _identity(address: str, timeout: float) -> Any:
     """The server's answer to Dask's ``identity`` request, or a RewardlabError."""
-    import asyncio
-    distributed = _require_distributed()
+    distributed = require_distributed()
 
     async def ask() -> Any:
         remote = distributed.core.rpc(address, timeout=timeout)
@@ -96,7 +100,6 @@ def _identity(address: str, timeout: float) -> Any:
 
 def run_job_or_raise(cell: Any, job: Any, keep: str = "all") -> Any:
     """Run one job on a worker; an exception propagates so that Dask retries the task."""
-    from bench.executor import THREAD_VARS, execute_job
     for var in THREAD_VARS:
         os.environ.setdefault(var, "1")
     outcome = execute_job(cell, job, progress=lambda steps: None, keep=keep)
@@ -109,8 +112,7 @@ def run_dask(cells: list[Any], jobs: list[Any], workers: int, scheduler: str | N
              finish: Callable[[Any], None], advance: Callable[[int], None],
              retries: int = 2, keep: str = "all") -> None:
     """Submit every job, write each outcome (``finish``) as it arrives."""
-    distributed = _require_distributed()
-    from bench.executor import JobOutcome, one_blas_thread
+    distributed = require_distributed()
 
     cluster = None
     if scheduler is None:

@@ -17,9 +17,15 @@ writer may have stored seeds meanwhile), derived files are repaired (:mod:`bench
 the jobs run in a pool of our own (:mod:`bench.pool`): every job in a worker process, also with
 ``--workers 1``, so a worker that dies (``kill -9``, a plugin that segfaults or calls
 ``os._exit``) costs only its own job, which is retried on a fresh worker and then becomes an
-error record. (The price of ``--workers 1`` in a child process: about a second of start-up per
-run; in exchange a crashing plugin cannot take the run down with it.) A write that the storage
-refuses stops the run with one line (:class:`bench.atomic.StorageError`).
+error record. (The price of ``--workers 1`` in a child process: one interpreter's start-up
+per run; in exchange a crashing plugin cannot take the run down with it.) A write that the
+storage refuses stops the run with one line (:class:`bench.atomic.StorageError`).
+
+The modules of the jobs themselves (:mod:`bench.store`, :mod:`bench.repair`,
+:mod:`bench.worker`, :mod:`bench.dask_executor`: numba and pyarrow behind them) are imported
+where they are used (the lines marked "lazy"), after :func:`run_grid` has started the local
+pool's workers: imported at the top they would delay that start by their own import, which the
+workers' start-up otherwise overlaps.
 """
 
 from __future__ import annotations
@@ -30,46 +36,25 @@ import math
 import os
 import sys
 import time
-import traceback
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from bench import atomic, lock, logs, meta, validate
+from bench import atomic, lock, logs, meta, pool, registry, validate
 from bench.errors import RewardlabError
 from bench.grid import Grid, ResolvedCell, resolve_all
+from bench.jobs import THREAD_VARS, Job, JobOutcome
 from bench.progress import Progress
 
-THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
-               "NUMBA_NUM_THREADS", "VECLIB_MAXIMUM_THREADS")
-# In seed-units: what a job costs whatever its size. With the compiled trial loops
-# (bench.kernels) rows run one at a time, so a batch no longer amortises a per-step
-# interpreter cost; what is left per job (building the plugins, pickling the results back,
-# the job's viewer logs) is about one seed's worth (docs/performance.md). Small jobs also
-# keep the tail short: the last job's results are written after every core is idle.
+# In seed-units: what a job costs whatever its size. The compiled trial loops (bench.kernels)
+# run rows one at a time, so a larger batch saves no per-step cost; what a job adds (building
+# the plugins, pickling the results back, the job's viewer logs) is of the order of one seed
+# (docs/performance.md). Small jobs also keep the tail short: the last job's results are
+# written after every core is idle.
 JOB_OVERHEAD = 1.0
 # The smallest job of a plan's tail (bench.executor._split_tail), in seeds.
 MIN_TAIL_JOB = 2
-
-
-@dataclass(frozen=True)
-class Job:
-    cell: int
-    seeds: tuple[int, ...]
-
-
-@dataclass
-class JobOutcome:
-    job: Job
-    trajectories: Any = None
-    error: str | None = None
-    wall: float = 0.0
-    encoded: Any = None
-    """The seed files as bytes (``store.encode_seeds``), encoded where the job ran, or
-    written there under temporary names (``store.stage_seeds``)."""
-    storage: tuple[str, str] | None = None
-    """A storage failure where the job ran (problem, fix): the parent stops the run with it."""
 
 
 @dataclass
@@ -88,21 +73,6 @@ class RunSummary:
     @property
     def failed(self) -> bool:
         return any(self.errors.values())
-
-
-@contextlib.contextmanager
-def one_blas_thread() -> Iterator[None]:
-    """Worker processes started inside this block use one BLAS/OpenMP/numba thread each."""
-    saved = {v: os.environ.get(v) for v in THREAD_VARS}
-    os.environ.update({v: "1" for v in THREAD_VARS})
-    try:
-        yield
-    finally:
-        for v, old in saved.items():
-            if old is None:
-                os.environ.pop(v, None)
-            else:
-                os.environ[v] = old
 
 
 def _chunks(seeds: Sequence[int], parts: int) -> list[tuple[int, ...]]:
@@ -162,66 +132,6 @@ def _split_tail(jobs: list[Job], workers: int) -> list[Job]:
     return head
 
 
-# ------------------------------------------------------------------ workers
-
-_progress_queue: Any = None
-
-
-def _init_worker(queue: Any) -> None:
-    global _progress_queue
-    _progress_queue = queue
-    # what every job needs, imported while the parent still resolves the grid (``prestart``)
-    from bench import runner, store  # noqa: F401
-
-
-def _report(steps: int) -> None:
-    if _progress_queue is not None:
-        _progress_queue.put(steps)
-
-
-def execute_job(cell: ResolvedCell, job: Job,
-                progress: Callable[[int], None] | None = None, keep: str = "all",
-                stage_in: Path | None = None) -> JobOutcome:
-    """Run one job; an exception becomes an error record, never a crash of the grid.
-
-    The seed files are encoded here (``store.encode_seeds``), or with ``stage_in`` (the cell's
-    results folder, which the local pool's workers share with the parent) written there under
-    temporary names (``store.stage_seeds``); of the trajectories the outcome keeps what the
-    viewer logs of mode ``keep`` read ("all", "final", "none"), so that no more than that
-    travels back to the process that writes. A storage failure while staging (a full disk)
-    is not a job error but the run's: the parent raises it (``JobOutcome.storage``)."""
-    from bench import atomic, runner
-    start = time.perf_counter()
-    try:
-        traj = runner.run(cell, job.seeds, progress=progress or _report)
-        from bench import store
-        encoded = (store.encode_seeds(traj) if stage_in is None
-                   else store.stage_seeds(Path(stage_in), traj))
-    except atomic.StorageError as err:
-        return JobOutcome(job, error=str(err), storage=(err.problem, err.fix),
-                          wall=time.perf_counter() - start)
-    except Exception as err:  # noqa: BLE001 - one bad cell must not kill the grid
-        tb = traceback.format_exc(limit=8)
-        return JobOutcome(job, error=f"{type(err).__name__}: {err}\n{tb}",
-                          wall=time.perf_counter() - start)
-    # Spread final trials pickle as the final trial alone (Trajectories.__reduce__).
-    kept = (traj if keep == "all" else traj.final_trial().spread_final() if keep == "final"
-            else None)
-    return JobOutcome(job, trajectories=kept, wall=time.perf_counter() - start,
-                      encoded=encoded)
-
-
-def _isolated_job(cell: ResolvedCell, job: Job,
-                  plugins: dict[tuple[str, str], Any], keep: str = "all",
-                  stage_in: str | None = None) -> JobOutcome:
-    """:func:`execute_job` in a pool worker, with the plugins the parent registered in-process
-    (tests, notebooks) known there too (pickled by reference)."""
-    if plugins:
-        from bench import registry
-        registry.install(plugins)
-    return execute_job(cell, job, keep=keep, stage_in=Path(stage_in) if stage_in else None)
-
-
 # ------------------------------------------------------------------ orchestration
 
 def check_out(out: Path) -> None:
@@ -239,7 +149,7 @@ def prepare(grid: Grid, out: Path, force: bool, cells: list[ResolvedCell] | None
             warn: bool = True) -> tuple[list[ResolvedCell], dict[int, list[int]], dict[str, int]]:
     """Resolve and check everything; raises before anything is written. ``warn``: print a
     line per damaged results file (the seed is recomputed)."""
-    from bench import store  # (pyarrow) imported where used: every pool worker imports this
+    from bench import store  # lazy: see the module docstring
     cells = resolve_all(grid) if cells is None else cells
     seeds = list(range(grid.experiments))
     missing: dict[int, list[int]] = {}
@@ -278,10 +188,10 @@ def run_grid(grid: Grid, out: Path, workers: int | None = None, force: bool = Fa
         raise RewardlabError(f"unknown executor '{executor}'", "use local or dask")
     check_out(out)
     if executor == "dask":
-        from bench.dask_executor import _require_distributed, check_scheduler
-        _require_distributed()  # fail before anything is written
+        from bench import dask_executor  # lazy: see the module docstring
+        dask_executor.require_distributed()  # fail before anything is written
         if scheduler is not None:
-            check_scheduler(scheduler)
+            dask_executor.check_scheduler(scheduler)
     log_options = logs.Options(log, rerun, mcap)
     workers = workers or os.cpu_count() or 1
     limit = validate.memory_limit(memory_limit)
@@ -294,10 +204,16 @@ def run_grid(grid: Grid, out: Path, workers: int | None = None, force: bool = Fa
             workers_ready.close(graceful=False)   # whatever the run did not use (or an error)
 
 
+def _init_worker(queue: Any) -> None:
+    """A local pool worker's start: its steps go to ``queue``; the job code is imported now,
+    while the parent still resolves the grid."""
+    from bench import worker  # lazy: see the module docstring
+    worker.report_to(queue)
+
+
 def _prestarted(workers: int) -> Any:
-    """The local pool, its workers started now: their start-up (about a second of imports)
-    overlaps the grid's resolution (plugins, code fingerprints) and the checks."""
-    from bench import pool
+    """The local pool, its workers started now: their start-up (their imports) overlaps the
+    grid's resolution (plugins, code fingerprints) and the checks."""
     ready = pool.Pool(workers, initializer=_init_worker, env={v: "1" for v in THREAD_VARS})
     ready.prestart(os.cpu_count() or 1)   # more (``--workers`` above the cores) start on demand
     return ready
@@ -315,7 +231,7 @@ def _run_grid(grid: Grid, out: Path, workers: int, force: bool, progress: str,
     if not _needs_writing(grid, out, cells, missing, log_options):
         # complete and intact: write nothing (not even index.json), take no lock
         return RunSummary(grid=grid.name, out=out, cells=cells, skipped=skipped)
-    from bench import store
+    from bench import store  # lazy: see the module docstring
     gdir = store.grid_dir(out, grid.name)
     with lock.locked(gdir, wait=wait):
         # under the lock: seeds that another writer stored meanwhile are not computed again
@@ -327,7 +243,7 @@ def _run_grid(grid: Grid, out: Path, workers: int, force: bool, progress: str,
 def _needs_writing(grid: Grid, out: Path, cells: list[ResolvedCell],
                    missing: dict[int, list[int]], log_options: logs.Options) -> bool:
     """Whether a run would change anything in the results folder (reads only)."""
-    from bench import repair, store
+    from bench import repair, store  # lazy: see the module docstring
     if any(missing.values()):
         return True
     for path, text in store.index_files(out, grid.name, grid.source, cells).items():
@@ -350,7 +266,7 @@ def _needs_writing(grid: Grid, out: Path, cells: list[ResolvedCell],
 def _run_locked(grid: Grid, out: Path, cells: list[ResolvedCell], missing: dict[int, list[int]],
                 skipped: dict[str, int], workers: int, progress: str, log_options: logs.Options,
                 executor: str, scheduler: str | None, workers_ready: Any = None) -> RunSummary:
-    from bench import repair, store
+    from bench import repair, store  # lazy: see the module docstring
     summary = RunSummary(grid=grid.name, out=out, cells=cells, skipped=skipped)
     atomic.remove_stale(store.grid_dir(out, grid.name))
     provenance = meta.provenance()
@@ -401,9 +317,9 @@ def _run_locked(grid: Grid, out: Path, cells: list[ResolvedCell], missing: dict[
         if not jobs:
             pass
         elif executor == "dask":
-            from bench.dask_executor import run_dask
-            run_dask(cells, jobs, workers, scheduler, finish, bar.advance,
-                     keep=_kept(log_options))
+            from bench import dask_executor  # lazy: see the module docstring
+            dask_executor.run_dask(cells, jobs, workers, scheduler, finish, bar.advance,
+                                   keep=_kept(log_options))
         else:
             summary.retried = _run_local(cells, jobs, workers, bar, finish,
                                          _kept(log_options),
@@ -428,7 +344,7 @@ def _run_locked(grid: Grid, out: Path, cells: list[ResolvedCell], missing: dict[
 
 
 def _kept(options: logs.Options) -> str:
-    """What of the trajectories the viewer logs read (``execute_job``'s ``keep``)."""
+    """What of the trajectories the viewer logs read (``worker.execute_job``'s ``keep``)."""
     return options.mode if options.formats else "none"
 
 
@@ -438,9 +354,9 @@ def _run_local(cells: list[ResolvedCell], jobs: list[Job], workers: int, bar: Pr
     """Run ``jobs`` on a :class:`bench.pool.Pool` (``workers_ready``: one already started by
     ``_prestarted``); returns how many were retried. With ``folders`` (each cell's results
     folder) the workers stage the seed files there."""
-    from bench import pool, registry
+    from bench.worker import isolated_job  # lazy: see the module docstring
     plugins = registry.in_process()
-    calls = [(_isolated_job, (cells[j.cell], j, plugins, keep,
+    calls = [(isolated_job, (cells[j.cell], j, plugins, keep,
                               str(folders[j.cell]) if folders else None)) for j in jobs]
 
     def where(i: int) -> str:

@@ -6,8 +6,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bench import registry, runner, store
-from bench.executor import MIN_TAIL_JOB, Job, plan, run_grid
+from bench.executor import MIN_TAIL_JOB, plan, run_grid
 from bench.grid import Grid, resolve_all
+from bench.jobs import Job
 from bench.validate import PLAN_MAX_CHUNKS
 from learners.uniform import UniformRandom
 from plants.arm import Arm

@@ -9,8 +9,9 @@ import errno
 import pathlib
 
 from bench import atomic, store
-from bench.executor import Job, execute_job
 from bench.grid import Grid, resolve_all
+from bench.jobs import Job
+from bench.worker import execute_job
 
 GRID = """
 name = "staging"
