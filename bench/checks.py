@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from bench import registry
 from bench.errors import ContractError
 from bench.seeding import Role, generators
 from bench.types import ArraySpec, Transition
@@ -194,7 +195,6 @@ def _reference_plant(plant_cls: Any, plugin_cls: Any = None) -> Any:
     ``TEST_PLANT`` (an entry-point name, for plugins that need e.g. a navigation state or
     observation space), else the arm."""
     if plant_cls is None:
-        from bench import registry
         plant_cls = registry.load("plant", getattr(plugin_cls, "TEST_PLANT", "arm"))
     plant = plant_cls(plant_cls.Config())
     return plant
@@ -258,7 +258,6 @@ def check_learner(learner_cls: Any, config: Any = None, plant_cls: Any = None,
     observation space and sees its observations and events, as in a run; the config is
     ``config``, else the learner's ``TEST_CONFIG``, else its default; a learner with
     ``needs_plant = True`` is also given ``plant=``, as the runner does."""
-    from bench import registry
     who = f"learner {learner_cls.__name__}"
     plant = _reference_plant(plant_cls, learner_cls)
     ss, aspec = plant.state_spec, plant.action_spec
@@ -326,6 +325,5 @@ def check_learner(learner_cls: Any, config: Any = None, plant_cls: Any = None,
 
 
 def check_registered(kind: str, name: str) -> None:
-    from bench import registry
     klass = registry.load(kind, name)
     {"plant": check_plant, "reward": check_reward, "learner": check_learner}[kind](klass)

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import datetime as dt
 import hashlib
+import itertools
 import json
 import math
 import tomllib
@@ -47,10 +48,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import tomlkit
 
+from bench import atomic, meta, store
 from bench import paper as paper_mod
 from bench.claimkinds import CORE, Context, fmt
-from bench.errors import RewardlabError, did_you_mean
+from bench.errors import ResultsError, RewardlabError, did_you_mean
 from bench.grid import PAPERS
 from bench.seeding import Role, generator
 from bench.verdicts import INCONCLUSIVE, RECORDABLE, Part, across_seeds, combine
@@ -326,7 +329,6 @@ def evaluate(claims: ClaimsFile, cells: list[paper_mod.Cell], seed: int | None =
     """Every claim on ``cells`` (the grid's cells under one base seed), restricted to the first
     ``claims.experiments`` seeds. A claim that raises on these results (a missing cell, too
     little data) is an inconclusive verdict with the error, never a pass."""
-    from bench.errors import ResultsError
     if not cells:
         raise ResultsError("no cells in the results", "run the grid first")
     n = claims.experiments
@@ -478,7 +480,6 @@ def under_readings(cf: ClaimsFile, results: Path,
                    seeds: tuple[int, ...] | None = None) -> list[tuple[dict[str, Any], Check]]:
     """The claims under every combination of the paper's readings, from the stored results
     (the cells are read once)."""
-    import itertools
     seeds = seeds or cf.seeds or (None,)
     cells = {s: cf.module.load_cells(Path(results), cf.grid, s) for s in seeds}
     keys = list(cf.module.readings)
@@ -496,9 +497,6 @@ def record(check_: Check, path: Path | None = None) -> Path:
     """Write each claim's verdict, and per seed its verdicts, estimates and CIs, into the claims
     file (``[claim.recorded]``, or ``[claim.recorded_quick]`` for the quick budget), keeping
     everything else of the file as it is."""
-    import tomlkit
-
-    from bench import atomic, meta
     cf = check_.claims
     if check_.grid != cf.grid or tuple(check_.seeds) != cf.seeds:
         raise ClaimsError(f"only the claims' own grid ({cf.grid}) under its base seeds "
@@ -657,7 +655,6 @@ def stored_seeds(cf: ClaimsFile, results: Path, grid: str | None = None) -> tupl
     """The claims file's base seeds that have results under ``results`` (in the file's order),
     or ``(None,)`` (the grid as last run) when it names none or none is stored: for readers
     that show what is there (report, nightly) rather than insist on every seed."""
-    from bench import store
     grid = grid or cf.grid
     have = []
     for s in cf.seeds:

@@ -1,18 +1,26 @@
 """``rewardlab``: run grids, list plugins, show cells.
 
 Bad input prints one line on stderr naming the problem and the fix, exits 2, writes nothing.
+
+Each command imports the modules that do its work when it runs (the lines marked "lazy"):
+between them they bring numpy, numba, pyarrow, scipy, matplotlib, the entry-point machinery
+and the file utilities, whose import would otherwise delay ``rewardlab --help`` and every
+other command.
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime as dt
 import errno
+import json
 import os
 import signal
 import sys
+import threading
 from pathlib import Path
 
-from bench.errors import RewardlabError
+from bench.errors import PluginError, RewardlabError
 
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130   # 128 + SIGINT
@@ -175,7 +183,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _load_grid(args: argparse.Namespace):
-    from bench.grid import Grid
+    from bench.grid import Grid  # lazy: see the module docstring
     return Grid.load(args.grid).with_overrides(args.experiments, args.trials, args.steps,
                                                getattr(args, "seed", None))
 
@@ -188,7 +196,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.quick and not args.claims:
         raise RewardlabError("--quick goes with --claims", "add --claims")
     if args.claims:
-        from bench import claims
+        from bench import claims  # lazy: see the module docstring
         if args.seed is not None or args.experiments is not None:
             raise RewardlabError("--claims sets the base seeds and experiments itself",
                                  "drop --seed/--experiments, or drop --claims")
@@ -204,7 +212,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def _run_one(grid, args: argparse.Namespace) -> int:
-    from bench.executor import run_grid
+    from bench.executor import run_grid  # lazy: see the module docstring
     summary = run_grid(grid, Path(args.out), workers=args.workers, force=args.force,
                        progress=args.progress, log=args.log, rerun=not args.no_rerun,
                        mcap=not args.no_mcap, executor=args.executor, scheduler=args.scheduler,
@@ -243,9 +251,8 @@ def _run_one(grid, args: argparse.Namespace) -> int:
 
 
 def cmd_list(args: argparse.Namespace) -> int:
-    from bench import registry
-    from bench.config import describe_fields
-    from bench.errors import PluginError
+    from bench import registry  # lazy: see the module docstring
+    from bench.config import describe_fields  # lazy: see the module docstring
     broken: list[str] = []
     for kind in registry.KINDS:
         names = registry.available(kind)
@@ -277,9 +284,9 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def cmd_show(args: argparse.Namespace) -> int:
-    from bench import validate
-    from bench.executor import plan
-    from bench.grid import resolve_all
+    from bench import validate  # lazy: see the module docstring
+    from bench.executor import plan  # lazy: see the module docstring
+    from bench.grid import resolve_all  # lazy: see the module docstring
     grid = _load_grid(args)
     cells = resolve_all(grid)
     # what run refuses at plan time, show refuses too (one job per cell: the smallest plan)
@@ -302,15 +309,13 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 
 def cmd_claims(args: argparse.Namespace) -> int:
-    import json
-
-    from bench import claims
+    from bench import claims  # lazy: see the module docstring
     results = Path(args.results)
     path = Path(args.claims_file) if args.claims_file else None
     seeds = tuple(args.seed) if args.seed else None
     tier = "quick" if args.quick else "full"
     if args.by is not None:
-        from bench import ablation
+        from bench import ablation  # lazy: see the module docstring
         cf = claims.load_claims(args.paper, path, tier)
         rows = ablation.claims_by_axis(cf, results, args.grid or cf.grid, args.by)
         print(ablation.table(rows, args.by))
@@ -341,7 +346,7 @@ def cmd_claims(args: argparse.Namespace) -> int:
 
 
 def cmd_verify(args: argparse.Namespace) -> int:
-    from bench.verify import verify
+    from bench.verify import verify  # lazy: see the module docstring
     report = verify(Path(args.results))
     for path, why in report.problems:
         print(f"damaged: {path}: {why}")
@@ -352,12 +357,12 @@ def cmd_verify(args: argparse.Namespace) -> int:
 
 
 def cmd_view(args: argparse.Namespace) -> int:
-    from bench.logs.view import view
+    from bench.logs.view import view  # lazy: see the module docstring
     return view(Path(args.path), args.experiment)
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from reports.report import build
+    from reports.report import build  # lazy: see the module docstring
     res = build(Path(args.results), args.paper, Path(args.output), grid=args.grid)
     print(f"report of grid {res['grid']}" + (f" (paper {res['paper']})" if res["paper"] else "")
           + f": {res['out'] / 'report.html'} and report.md, {len(res['figures'])} figures "
@@ -366,9 +371,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_nightly(args: argparse.Namespace) -> int:
-    import datetime as dt
-
-    from bench.nightly import nightly
+    from bench.nightly import nightly  # lazy: see the module docstring
     overrides = {}
     for item in args.claims:
         paper, sep, path = item.partition("=")
@@ -414,7 +417,7 @@ def _one_line(text: str) -> str:
 def _os_error(err: OSError) -> str:
     """An OSError that escaped the commands (a folder that cannot be created, a file that
     cannot be read) as one line naming the path and the fix."""
-    from bench.atomic import STORAGE_ERRNOS
+    from bench.atomic import STORAGE_ERRNOS  # lazy: see the module docstring
     where = err.filename or ""
     what = err.strerror or str(err)
     fix = STORAGE_ERRNOS.get(err.errno or -1, "check the path and its permissions")
@@ -435,7 +438,6 @@ def _stop_signals(signum: int, frame: object) -> None:
 
 
 def _install_signals() -> dict[int, object]:
-    import threading
     if threading.current_thread() is not threading.main_thread():
         return {}
     saved = {}

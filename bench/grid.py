@@ -35,7 +35,7 @@ import hashlib
 import itertools
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -276,7 +276,6 @@ class Grid:
         """The grid with counts or the base seed replaced (``rewardlab run --seed N``: the
         seed-stability check runs a grid under a second base seed; the seed is in every cell's
         key, so both sets of results live side by side)."""
-        import dataclasses
         changes: dict[str, int] = {}
         for key, value in (("experiments", experiments), ("trials", trials), ("steps", steps)):
             if value is not None:
@@ -289,7 +288,7 @@ class Grid:
                 raise GridError(f"--seed must be a non-negative integer, got {seed}",
                                 "give --seed 0 or another whole number")
             changes["base_seed"] = seed
-        return dataclasses.replace(self, **changes)
+        return replace(self, **changes)
 
     def cells(self) -> list[Cell]:
         names = [a for a, _ in self.axes]

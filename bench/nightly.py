@@ -29,16 +29,17 @@ from typing import Any
 
 import numpy as np
 
-from bench import atomic, claims, perfwatch, stats, store
-from bench.executor import run_grid
+from bench import atomic, claims, lock, perfwatch, stats, store
+from bench.config import canonical_json
+from bench.executor import check_out, run_grid
 from bench.grid import Grid
 from bench.seeding import Role, generator
+from reports.report import REPORTED, build
 
 LAST_TRIALS = 25
 
 
 def _digest(document: dict[str, Any]) -> str:
-    from bench.config import canonical_json
     return hashlib.sha256(canonical_json(document).encode("ascii")).hexdigest()[:16]
 
 
@@ -128,8 +129,6 @@ def nightly(grids: list[str], out: Path, force: bool = False, date: str | None =
             workers: int | None = None, progress: str = "auto",
             claims_files: dict[str, Path] | None = None, log: str = "final",
             wait: float = 0.0, perf: bool | None = None) -> dict[str, Any]:
-    from bench import lock
-    from bench.executor import check_out
     out = Path(out)
     date = date or dt.datetime.now(dt.timezone.utc).date().isoformat()
     loaded = [Grid.load(g) for g in grids]  # every grid validated before anything runs
@@ -143,7 +142,6 @@ def nightly(grids: list[str], out: Path, force: bool = False, date: str | None =
 def _night(loaded: list[Grid], out: Path, date: str, force: bool, workers: int | None,
            progress: str, claims_files: dict[str, Path] | None, log: str,
            perf: bool | None = None) -> dict[str, Any]:
-    from reports.report import REPORTED, build
     results = out / "results"
     night = out / date
     summary: dict[str, Any] = {"date": date, "grids": {}, "claims": {}, "metrics": {},

@@ -34,10 +34,9 @@ catches a 2x slowdown (+100 %) with margin."""
 STATISTIC = "min"
 """The statistic compared: the fastest round's CPU time (``time.process_time``).
 
-With other processes busy on the 2-core machine (the test suite's second worker, another
-job of the night), runs of unchanged code moved the LLR query benchmark's wall-clock median by
-tens of percent, its CPU-time median less (the cores share caches and memory), its CPU-time
-minimum by a few percent (the figures are in the speed issue's notes); a slower code path moves
+With other processes busy on the same cores (the test suite's second worker, another job of
+the night), runs of unchanged code move the wall-clock median most, the CPU-time median less
+(the cores share caches and memory) and the CPU-time minimum least; a slower code path moves
 every round, the fastest included."""
 ENV_ENABLE = "REWARDLAB_NIGHTLY_PERF"
 """``1`` makes ``rewardlab nightly`` run the benchmarks too (off by default: a few minutes)."""
@@ -133,8 +132,8 @@ def run(storage: Path, name: str, threshold: int = THRESHOLD_PCT, select: str | 
 
     A benchmark over the threshold is run a second time (into a scratch storage) and counts
     as a regression only if the better of its two runs still is: the machine's cores change
-    speed from minute to minute (the figures are in the speed issue's notes), which a slower
-    code path does not escape but a one-off slow phase does.
+    speed from minute to minute, which a slower code path does not escape but a one-off slow
+    phase does.
     ``returncode`` is pytest's, or 1 for a confirmed regression."""
     storage = Path(storage).resolve()
     if not tests.is_dir():

@@ -15,14 +15,15 @@ when its pipe closes (between jobs, on any platform), and the parent kills them 
 Ctrl-C reaches the whole process group, and the parent alone decides what to do with it, so no
 worker prints a traceback.
 
-Worker start-up (spawn: a fresh interpreter) costs about a second; it is paid once per worker
-and per replacement, not per job, and ``prestart`` lets it overlap the caller's own work.
+Worker start-up (spawn: a fresh interpreter and its imports) is paid once per worker and per
+replacement, not per job, and ``prestart`` lets it overlap the caller's own work.
 """
 
 from __future__ import annotations
 
 import contextlib
 import ctypes
+import multiprocessing
 import os
 import pickle
 import signal
@@ -163,8 +164,7 @@ class Pool:
     def __init__(self, workers: int, *, initializer: Callable[..., None] | None = None,
                  initargs: tuple = (), env: dict[str, str] | None = None,
                  retries: int = RETRIES) -> None:
-        import multiprocessing as mp
-        self.ctx = mp.get_context("spawn")
+        self.ctx = multiprocessing.get_context("spawn")
         self.size = max(1, workers)
         self.initializer = initializer
         self.initargs = initargs

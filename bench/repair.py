@@ -1,9 +1,9 @@
 """Derived files of a results folder that ``run`` rewrites when they are missing or corrupt.
 
 A cell's Parquet files are the data; ``trajectory_info.json`` (what the metrics need besides the
-arrays) and ``meta.json`` (provenance) are derived, and used to be written only next to newly
-computed seeds: a complete cell that lost one (a kill between renames, a hand edit, a disk
-that lied) said "nothing to compute" forever while ``claims`` and ``report`` failed on it.
+arrays) and ``meta.json`` (provenance) are derived. Were they written only next to newly
+computed seeds, a complete cell that lost one (a kill between renames, a hand edit, a disk
+that lied) would say "nothing to compute" forever while ``claims`` and ``report`` failed on it.
 :func:`problems` finds them (reading only, so a complete folder needs no lock and may be
 read-only); :func:`repair` rewrites them atomically:
 
@@ -24,8 +24,11 @@ import time
 from pathlib import Path
 from typing import Any
 
+import pyarrow.parquet as pq
+
 from bench import atomic, store
 from bench.config import canonical_json
+from bench.grid import build_plugins
 
 INFO = "trajectory_info.json"
 META = "meta.json"
@@ -60,9 +63,6 @@ def problems(folder: Path) -> list[str]:
 
 def trajectory_info(folder: Path, cell: Any) -> dict[str, Any]:
     """The runner's ``Trajectories.info`` of ``cell``, rebuilt without running it."""
-    import pyarrow.parquet as pq
-
-    from bench.grid import build_plugins
     classes, configs = build_plugins(cell.document)
     plant = classes["plant"](configs["plant"])
     sspec, aspec = plant.state_spec, plant.action_spec

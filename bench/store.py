@@ -50,10 +50,9 @@ WRITE_OPTIONS = dict(compression="lz4", use_dictionary=False, write_statistics=T
 """Fixed writer options and no pandas metadata: same arrays -> same bytes; page checksums so
 that a flipped byte inside a data page is caught by the reader even without the manifest.
 LZ4 rather than zstd: the step records are mostly float64 noise that neither compresses much,
-and LZ4 encodes them in markedly less CPU time for slightly larger files (measured on a
-shaping seed's steps; the figures are in the speed issue's notes); the encoding runs beside
-the compute on the same cores. Files written with another
-codec stay readable (the codec is in each file)."""
+and LZ4 encodes them in less CPU time for slightly larger files; the encoding runs beside the
+compute on the same cores. Files written with another codec stay readable (the codec is in
+each file)."""
 
 
 def grid_dir(out: Path, grid: str) -> Path:
@@ -475,7 +474,7 @@ def read_table(folder: Path, path: Path, columns: list[str] | None = None,
 
 
 def load_trials(folder: Path) -> "pandas.DataFrame":  # noqa: F821
-    import pandas as pd
+    import pandas as pd  # lazy: only the loaders need it; every worker imports store
     seeds = sorted(completed_seeds(folder, check=False))
     manifest = read_manifest(folder)
     frames = [read_table(folder, seed_paths(folder, s)[1], manifest=manifest).to_pandas()
@@ -484,7 +483,7 @@ def load_trials(folder: Path) -> "pandas.DataFrame":  # noqa: F821
 
 
 def load_steps(folder: Path, seeds: Iterable[int] | None = None) -> "pandas.DataFrame":  # noqa: F821
-    import pandas as pd
+    import pandas as pd  # lazy: only the loaders need it; every worker imports store
     chosen = sorted(completed_seeds(folder, check=False) if seeds is None else seeds)
     manifest = read_manifest(folder)
     frames = [read_table(folder, seed_paths(folder, s)[0], manifest=manifest).to_pandas()
@@ -497,7 +496,7 @@ def load(out: Path, grid: str, what: str = "trials") -> "pandas.DataFrame":  # n
 
     Each row carries its cell key and the cell's axis values as columns.
     """
-    import pandas as pd
+    import pandas as pd  # lazy: only the loaders need it; every worker imports store
     if what not in ("trials", "steps"):
         raise ResultsError(f"cannot load '{what}'", "use what='trials' or what='steps'")
     frames = []

@@ -32,6 +32,8 @@ from typing import Any
 import numpy as np
 
 from bench.errors import PluginError, RewardlabError
+from bench.grid import build_plugins
+from bench.seeding import Role, generators
 
 MEMORY_ENV = "REWARDLAB_MEMORY_LIMIT"
 DEFAULT_FRACTION = 0.8
@@ -126,8 +128,6 @@ def _arrays_bytes(obj: Any, depth: int = 0, seen: set[int] | None = None) -> int
 def probe(cell: Any) -> Probe:
     """Build the cell's plugins for one experiment as the runner does; raises RewardlabError
     (with the cell named) if one refuses its configuration or fails to start."""
-    from bench.grid import build_plugins
-    from bench.seeding import Role, generators
     where = f"cell {cell.label}" if cell.axes else f"grid {cell.grid}"
     step = "plant"
     try:

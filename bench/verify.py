@@ -20,6 +20,9 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import pyarrow.parquet as pq
+from mcap.reader import make_reader
+
 from bench import store
 from bench.config import canonical_json
 from bench.errors import ResultsError
@@ -53,14 +56,12 @@ def cell_folders(root: Path) -> list[Path]:
 def _check_structure(path: Path) -> str | None:
     """A decoder's verdict on a file whose bytes match the manifest (a file written damaged)."""
     if path.suffix == ".parquet":
-        import pyarrow.parquet as pq
         try:
             pq.read_table(path, page_checksum_verification=True, use_threads=False,
                           pre_buffer=False)  # no Arrow threads: see bench/store.read_table
         except Exception as err:  # noqa: BLE001 - any decoder failure is damage
             return f"not readable Parquet ({type(err).__name__})"
     elif path.suffix == ".mcap":
-        from mcap.reader import make_reader
         try:
             with open(path, "rb") as fh:
                 if make_reader(fh).get_summary() is None:

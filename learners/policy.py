@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from bench.errors import ConfigError, ContractError
+from bench.errors import ConfigError, ContractError, did_you_mean
 from bench.types import ArraySpec, Transition
 
 _TARGET = re.compile(r"^[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*:[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*$")
@@ -84,7 +84,6 @@ def load_target(target: str, where: str = "learner policy") -> Any:
     obj: Any = module
     for part in attr.split("."):
         if not hasattr(obj, part):
-            from bench.errors import did_you_mean
             names = [n for n in dir(obj) if not n.startswith("_")]
             raise ConfigError(f"{where}: '{module_name}' has no '{attr}'."
                               f"{did_you_mean(part, names)}",

@@ -292,7 +292,7 @@ class Robotis(_NavReward):
     """The heading × distance reward of the ROBOTIS TurtleBot3 DQN example (module docstring).
 
     numpy's ``exp2`` is a SIMD function of its own on AVX-512 machines (it differs from libm's
-    in the last bit for about 6 % of arguments, and from one CPU to another), which compiled
+    in the last bit for some arguments, and from one CPU to another), which compiled
     code cannot reproduce; version 2 uses libm's ``exp2`` everywhere (version 1 used numpy's).
     """
 
