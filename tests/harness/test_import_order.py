@@ -1,0 +1,36 @@
+"""The imports kept inside functions keep their reason: ``rewardlab --help`` loads no numerical
+library (``bench/cli.py``), and the executor loads none of the job code before it has started
+its workers (``bench/executor.py``), nor the optional Dask extra."""
+
+import subprocess
+import sys
+
+import pytest
+
+
+def loaded_after(module: str, names: tuple[str, ...]) -> list[str]:
+    """Which of ``names`` are in ``sys.modules`` after importing ``module`` in a fresh
+    interpreter."""
+    code = (f"import sys, {module}; "
+            f"print(' '.join(n for n in {names!r} if n in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    return out.stdout.split()
+
+
+@pytest.mark.parametrize("module, absent", [
+    ("bench.cli", ("numpy", "numba", "pyarrow", "pandas", "matplotlib", "bench.registry",
+                   "bench.grid", "bench.executor")),
+    ("bench.executor", ("numba", "pyarrow", "pandas", "bench.store", "bench.runner",
+                        "bench.worker", "bench.dask_executor", "distributed")),
+    ("bench.dask_executor", ("distributed",)),
+])
+def test_lazy_imports_stay_out_of_the_light_modules(module, absent):
+    assert loaded_after(module, absent) == []
+
+
+def test_the_worker_module_brings_the_job_code():
+    # the counterpart: what the executor leaves out, the worker start (executor._init_worker)
+    # imports, so that the first job does not pay for it
+    assert loaded_after("bench.worker", ("bench.runner", "bench.store")) == ["bench.runner",
+                                                                           "bench.store"]
