@@ -1,7 +1,8 @@
 """A paper's claims under an ablation: the claims checked once per value of one grid axis.
 
 The ablation grid repeats the paper's cells under each value of ``axis`` (e.g. the ``variant``
-axis of ``engel2014-ablations``); each value's cells are checked like the paper's grid, under the
+axis of a paper's ``<paper>-ablations`` study); each value's cells are checked like the paper's
+grid, under the
 base seed the ablation grid was last run with, on all of its stored experiments (an ablation
 usually runs fewer than the claims file asks for: the table says how many each verdict used).
 """

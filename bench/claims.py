@@ -1,10 +1,10 @@
 """Published claims against our results: ``claims.toml`` → three-way verdicts.
 
-A paper folder ``bench/papers/<paper>/`` holds ``grid.toml``, the paper module
-(:mod:`bench.paper`) and ``claims.toml``::
+A paper's folder (:mod:`bench.catalog`: the package registered in ``rewardlab.papers``) holds
+``grid.toml``, the paper module (:mod:`bench.paper`) and ``claims.toml``::
 
-    paper = "engel2014"
-    grid = "engel2014"            # the grid whose results the claims read
+    paper = "mypaper"
+    grid = "mypaper"              # the grid whose results the claims read
     experiments = 200             # the first 200 seeds of each base seed (the grid may hold more)
     seeds = [2014, 77]            # base seeds: a verdict counts only if it is the same under each
     [reading]                     # the paper module's named reading of its definitions
@@ -48,10 +48,10 @@ from typing import Any
 
 import numpy as np
 
+from bench import catalog
 from bench import paper as paper_mod
 from bench.claimkinds import CORE, Context, fmt
 from bench.errors import RewardlabError, did_you_mean
-from bench.grid import PAPERS
 from bench.seeding import Role, generator
 from bench.verdicts import INCONCLUSIVE, RECORDABLE, Part, across_seeds, combine
 
@@ -113,16 +113,17 @@ class ClaimsFile:
 
 
 def claims_path(paper: str) -> Path:
-    path = PAPERS / paper / "claims.toml"
-    if not path.is_file():
-        known = sorted(p.parent.name for p in PAPERS.glob("*/claims.toml"))
+    pkg = catalog.papers().get(paper)
+    if pkg is None or not pkg.claims.is_file():
+        known = papers()
         raise ClaimsError(f"no claims for paper '{paper}'.{did_you_mean(paper, known)}",
                           f"Papers with claims: {', '.join(known) or '(none)'}")
-    return path
+    return pkg.claims
 
 
 def papers() -> list[str]:
-    return sorted(p.parent.name for p in PAPERS.glob("*/claims.toml"))
+    """The registered papers (:mod:`bench.catalog`) that have a claims file."""
+    return [name for name, pkg in catalog.papers().items() if pkg.claims.is_file()]
 
 
 def _reading(doc: dict[str, Any], module: paper_mod.Paper, where: str) -> dict[str, Any]:

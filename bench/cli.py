@@ -121,7 +121,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="show experiment (seed) N: its recordings, with a blueprint selecting it")
     c = sub.add_parser("claims", help="check a paper's claims against stored results: three-way "
                                       "verdicts under each base seed of its claims file")
-    c.add_argument("paper", help="a paper folder under bench/papers (e.g. engel2014)")
+    c.add_argument("paper", help="a registered paper (entry-point group rewardlab.papers, "
+                                  "e.g. engel2014)")
     c.add_argument("--results", default="results", help="results folder (default: results)")
     c.add_argument("--grid", default=None,
                    help="check another grid's results (default: the paper's grid)")

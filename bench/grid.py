@@ -2,7 +2,7 @@
 
 ::
 
-    name = "engel2014"      # names the results folder
+    name = "mygrid"         # names the results folder
     seed = 2014             # base seed of the seed tree
     experiments = 50        # seeds 0 .. experiments-1
     trials = 200
@@ -39,11 +39,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from bench import catalog, fingerprint, registry
 from bench import config as cfg
-from bench import fingerprint, registry
 from bench.errors import GridError, RewardlabError, did_you_mean
 
-PAPERS = Path(__file__).parent / "papers"
 SECTIONS = ("plant", "learner", "reward")
 TOP_KEYS = ("name", "description", "seed", "experiments", "trials", "steps", "discount",
             "continuing", "greedy_final", *SECTIONS, "grid")
@@ -52,16 +51,16 @@ KEY_LENGTH = 16  # hex digits of the sha256 that name a cell's folder
 
 
 def builtin_grids() -> list[str]:
-    return sorted(p.parent.name for p in PAPERS.glob("*/grid.toml"))
+    return list(catalog.grids())
 
 
 def find_grid(spec: str) -> Path:
-    """A grid file path, or the built-in grid of that name (``engel2014``, ``smoke``)."""
+    """A grid file path, or the built-in grid of that name (:mod:`bench.catalog`)."""
     path = Path(spec)
     if path.is_file():
         return path
-    builtin = PAPERS / spec / "grid.toml"
-    if "/" not in spec and not spec.endswith(".toml") and builtin.is_file():
+    builtin = catalog.grids().get(spec)
+    if "/" not in spec and not spec.endswith(".toml") and builtin is not None:
         return builtin
     raise GridError(f"no grid file '{spec}'",
                     f"give the path of a .toml grid file or a built-in grid: "

@@ -5,12 +5,10 @@
     import gymnasium
     env = gymnasium.make("rewardlab/Arm-quadratic-v0")  # after `pip install .`; or, anywhere:
     env = gymnasium.make("bench.gymenv:rewardlab/Arm-quadratic-v0")
-    obs, info = env.reset(seed=7)                       # = experiment 7 of the engel2014 grid
+    obs, info = env.reset(seed=7)                       # = experiment 7 of the id's grid
 
-Ids (``rewardlab/<Plant>-<reward>-v0``): ``Arm-quadratic``, ``Arm-absolute``, ``Arm-sqrt`` (the
-``engel2014`` grid: Engel et al., 1-DOF arm, x_0 = [π, 0], 100 steps of 0.02 s) and
-``Unicycle-sparse``, ``Unicycle-shaped``, ``Unicycle-robotis`` (the ``shaping`` grid: the
-continuing TurtleBot3-like task, blocks of 1000 steps of 0.1 s).
+Ids (``rewardlab/<Plant>-<reward>-v0``): each paper declares its own (``GYM_ENVS`` of its
+package: id -> (grid, reward name), :mod:`bench.catalog`); :func:`envs` gathers them.
 
 Registration: importing this module registers the ids. Gymnasium 1.x has no plugin loader (0.26-0.29 called the ``gymnasium.envs`` entry points, which
 ``pyproject.toml`` still declares, :func:`register_envs`; 1.0 removed the loader), so an install
@@ -63,21 +61,33 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from bench import catalog, registry
 from bench import config as cfg
-from bench import registry
 from bench.errors import GridError
 from bench.seeding import Role, generator
 
 NAMESPACE = "rewardlab"
-ENVS: dict[str, tuple[str, str]] = {
-    "Arm-quadratic-v0": ("engel2014", "quadratic"),
-    "Arm-absolute-v0": ("engel2014", "absolute"),
-    "Arm-sqrt-v0": ("engel2014", "sqrt"),
-    "Unicycle-sparse-v0": ("shaping", "sparse"),
-    "Unicycle-shaped-v0": ("shaping", "shaped"),
-    "Unicycle-robotis-v0": ("shaping", "robotis"),
-}
-"""Environment name -> (grid, reward.name of its cell)."""
+
+
+def envs() -> dict[str, tuple[str, str]]:
+    """Environment name -> (grid, reward.name of its cell), as the registered papers declare
+    them (in the papers' order)."""
+    out: dict[str, tuple[str, str]] = {}
+    for pkg in catalog.papers().values():
+        for name, (grid, reward) in dict(pkg.declared("GYM_ENVS", {})).items():
+            if name in out:
+                raise GridError(f"Gymnasium id {name} is declared by two papers",
+                                f"rename it in paper {pkg.name}'s GYM_ENVS")
+            out[name] = (str(grid), str(reward))
+    return out
+
+
+def default_grid() -> str:
+    """The grid of the first declared id: what an environment built without ``grid`` runs."""
+    declared = envs()
+    if not declared:
+        raise GridError("no paper declares a Gymnasium environment", "pass grid=NAME")
+    return next(iter(declared.values()))[0]
 
 
 @dataclass
@@ -104,14 +114,15 @@ class Task:
         return tuple(getattr(self.plant, "event_names", ()))
 
 
-def build_task(grid: str = "engel2014", reward: str | None = None,
+def build_task(grid: str | None = None, reward: str | None = None,
                plant_config: dict[str, Any] | None = None,
                reward_config: dict[str, Any] | None = None,
                base_seed: int | None = None) -> Task:
-    """The plant and reward of the first cell of ``grid`` whose ``reward.name`` is ``reward``
-    (the first cell if None), with ``plant_config`` / ``reward_config`` applied on top."""
+    """The plant and reward of the first cell of ``grid`` (:func:`default_grid` if None) whose
+    ``reward.name`` is ``reward`` (the first cell if None), with ``plant_config`` /
+    ``reward_config`` applied on top."""
     from bench.grid import Grid
-    g = Grid.load(grid)
+    g = Grid.load(default_grid() if grid is None else grid)
     cells = g.cells()
     if reward is not None:
         cells = [c for c in cells if c.sections["reward"]["name"] == reward]
@@ -170,7 +181,7 @@ class RewardlabEnv(gymnasium.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, grid: str = "engel2014", reward: str | None = None,
+    def __init__(self, grid: str | None = None, reward: str | None = None,
                  plant_config: dict[str, Any] | None = None,
                  reward_config: dict[str, Any] | None = None,
                  base_seed: int | None = None, render_mode: str | None = None) -> None:
@@ -244,7 +255,7 @@ class RewardlabVectorEnv(VectorEnv):
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int = 1, grid: str = "engel2014", reward: str | None = None,
+    def __init__(self, num_envs: int = 1, grid: str | None = None, reward: str | None = None,
                  plant_config: dict[str, Any] | None = None,
                  reward_config: dict[str, Any] | None = None, base_seed: int | None = None,
                  max_episode_steps: int | None = None, render_mode: str | None = None) -> None:
@@ -361,10 +372,10 @@ def _scatter(values: np.ndarray, rows: np.ndarray, n: int) -> np.ndarray:
 
 
 def register_envs() -> None:
-    """Register every id of :data:`ENVS` in the ``rewardlab`` namespace (idempotent)."""
+    """Register every id of :func:`envs` in the ``rewardlab`` namespace (idempotent)."""
     from bench.grid import Grid
     steps = {}
-    for name, (grid, reward) in ENVS.items():
+    for name, (grid, reward) in envs().items():
         env_id = f"{NAMESPACE}/{name}"
         if env_id in gymnasium.registry:
             continue

@@ -143,14 +143,13 @@ def nightly(grids: list[str], out: Path, force: bool = False, date: str | None =
 def _night(loaded: list[Grid], out: Path, date: str, force: bool, workers: int | None,
            progress: str, claims_files: dict[str, Path] | None, log: str,
            perf: bool | None = None) -> dict[str, Any]:
-    from reports.report import REPORTED, build
+    from reports.report import build, reported
     results = out / "results"
     night = out / date
     summary: dict[str, Any] = {"date": date, "grids": {}, "claims": {}, "metrics": {},
                                "reports": {}}
     failed = False
-    papers = [claims.load_claims(p.parent.name, (claims_files or {}).get(p.parent.name))
-              for p in sorted(claims.PAPERS.glob("*/claims.toml"))]
+    papers = [claims.load_claims(p, (claims_files or {}).get(p)) for p in claims.papers()]
     for grid in loaded:
         mine = [cf for cf in papers if cf.grid == grid.name]
         computed: dict[str, int] = {}
@@ -178,7 +177,7 @@ def _night(loaded: list[Grid], out: Path, date: str, force: bool, workers: int |
                                                   "ci": v.ci, "n": v.n}
                                          for s, v in r.by_seed.items()}}
                 for r in check.results}
-            if cf.paper in REPORTED:
+            if reported(cf.paper):
                 build(results, cf.paper, night / cf.paper)
                 summary["reports"][cf.paper] = str(night / cf.paper / "report.html")
     prev = _previous(out, date)

@@ -1,10 +1,10 @@
-"""A paper as a plugin: what the claims engine needs from ``bench/papers/<name>/``.
+"""A paper as a plugin: what the claims engine needs from a paper's folder (:mod:`bench.catalog`).
 
 A paper folder holds ``grid.toml`` (the exact source of every number), ``claims.toml`` (the
 published values, tolerances with their reasons, and the verdicts recorded by
-``rewardlab claims … --record``) and a Python module (by default
-``bench.papers.<name>.paper``; a claims file may name another with ``metrics = "module"``)
-that provides:
+``rewardlab claims … --record``) and a Python module (by default ``<package>.paper`` of the
+paper's package, registered in the entry-point group ``rewardlab.papers``: :mod:`bench.catalog`;
+a claims file may name another with ``metrics = "module"``) that provides:
 
 - ``load_cells(results, grid, seed) -> list[Cell]``: the stored cells of the grid as last run
   under that base seed, read from the results store only (no plugin is built);
@@ -26,6 +26,7 @@ from typing import Any, Union
 
 import numpy as np
 
+from bench import catalog
 from bench.errors import RewardlabError
 
 Reading = Mapping[str, Any]
@@ -119,7 +120,15 @@ class PaperError(RewardlabError):
 
 
 def load(name: str, module: str | None = None) -> Paper:
-    target = module or f"bench.papers.{name}.paper"
+    if module is None:
+        pkg = catalog.papers().get(name)
+        if pkg is None:
+            raise PaperError(f"paper '{name}' is not registered (entry-point group "
+                             f"{catalog.GROUP})",
+                             "register its package there, or name its module with "
+                             "metrics = \"package.module\" in claims.toml")
+        module = pkg.module
+    target = module
     try:
         mod = importlib.import_module(target)
     except ImportError as err:

@@ -1,4 +1,8 @@
-"""Where the time of one engel2014 cell goes: ``python -m bench.perf --profile``.
+"""Where the time of one cell goes: ``python -m bench.perf --profile``.
+
+The cell is the first of the grid that a registered paper names as its ``PROFILE_GRID``
+(:mod:`bench.catalog`); the per-step part measures the MLAC learner on the arm with the
+quadratic reward (:mod:`bench.throughput`).
 
 Every figure is measured by this module when it runs (nothing is typed in): CPU time
 (``time.process_time``) for the in-process parts, so that other load on the machine inflates
@@ -25,6 +29,11 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from bench import catalog, meta, store
+from bench.errors import GridError
+from bench.grid import Grid, resolve_all
+from bench.runner import run
+from bench.throughput import compiled, fresh_load, measure, measure_compiled, run_compiled
 from learners.llr import _new_scratch, _query_row, _update_row
 from plants.arm import _step_row
 from rewards.arm import _setpoint_row
@@ -107,7 +116,6 @@ def _llr_args(llr):
 def steady_state():
     """A warmed-up MLAC experiment (B = 1, memories full) and the states and actions of its
     last trial."""
-    from bench.perf import compiled, run_compiled
     plant, reward, learner, found = compiled("mlac", 1)
     while learner.actor.fill[0] < 2000 or learner.critic.fill[0] < 2000:
         run_compiled(plant, found, 1, 1, 100)
@@ -158,13 +166,22 @@ def _python(code: str) -> float:
     return best
 
 
-def writing(seeds: int = 5) -> dict[str, float]:
-    """CPU seconds per seed to write an engel2014 seed's Parquet files, and per job
-    (``seeds`` seeds) for the viewer logs (--log final, --log all)."""
-    from bench import logs, store
-    from bench.grid import Grid, resolve_all
-    from bench.runner import run
-    grid = Grid.load("engel2014").with_overrides(experiments=seeds)
+def profile_grid() -> str:
+    """The grid of the first registered paper that names a ``PROFILE_GRID``."""
+    for pkg in catalog.papers().values():
+        name = pkg.declared("PROFILE_GRID")
+        if name is not None:
+            return str(name)
+    raise GridError("no registered paper names a PROFILE_GRID",
+                    "set PROFILE_GRID = \"<grid>\" in a paper package's __init__")
+
+
+def writing(grid_name: str, seeds: int = 5) -> dict[str, float]:
+    """CPU seconds per seed to write a seed's Parquet files of the first cell of ``grid_name``,
+    and per job (``seeds`` seeds) for the viewer logs (--log final, --log all)."""
+    # bench.logs brings the viewer libraries (Rerun, MCAP, Foxglove) that only these lines use
+    from bench import logs
+    grid = Grid.load(grid_name).with_overrides(experiments=seeds)
     cell = resolve_all(grid)[0]
     traj = run(cell, list(range(seeds)))
     out: dict[str, float] = {}
@@ -196,7 +213,7 @@ def _recording_cpu(folder: Path, cell: Any, traj: Any, mode: str) -> float:
     write and check its recording. Measured here, in this process (``process_time`` counts the
     SDK's threads too), the best of the second and third writes: the SDK's import and start-up
     are paid once per run, not per job."""
-    from bench import meta
+    # the viewer libraries, as in writing()
     from bench.logs import JobContext, isolated, rerun_log
     ctx = JobContext.of(cell, int(traj.seeds[0]), int(traj.seeds[-1]), mode, meta.versions())
     path = folder / "timed.rrd"
@@ -211,8 +228,8 @@ def _recording_cpu(folder: Path, cell: Any, traj: Any, mode: str) -> float:
 
 
 def main(batch: int = 50) -> None:
-    from bench.perf import fresh_load, measure, measure_compiled
-    print("Where the time of one engel2014 cell goes (CPU time; best of repetitions)\n")
+    grid = profile_grid()
+    print(f"Where the time of one {grid} cell goes (CPU time; best of repetitions)\n")
     rows = components()
     fused = measure_compiled("mlac", 4, 5)
     python = measure("mlac", batch, 5)
@@ -234,7 +251,7 @@ def main(batch: int = 50) -> None:
     start = _python("pass")
     imports = _python("import bench.executor, bench.runner, bench.grid") - start
     load = fresh_load()
-    w = writing()
+    w = writing(grid)
     print(f"\n{'per process / per job':62s} {'s':>9s}")
     print(f"  {'interpreter start (python -c pass, wall)':60s} {start:9.3f}")
     print(f"  {'imports of a worker (bench.executor, runner, grid; wall)':60s} {imports:9.3f}")

@@ -144,7 +144,7 @@ def curve_statistic_ci(returns: np.ndarray, fn: Callable[[np.ndarray], float],
 
     Resamples the experiments (rows of ``returns`` (E, T), with replacement), averages each
     resample into a curve (T,) and applies ``fn`` to it, e.g.
-    ``lambda c: learning_settling_time(normalise_curve(c), 2.0).time``. ``fn`` returns NaN where
+    the settling time of a normalised curve. ``fn`` returns NaN where
     the statistic is undefined, and +inf where it is censored late (a curve that never settles
     is later than any time). The interval is taken over the resamples where ``fn`` is defined
     and ``defined_share`` says how many those are (a low share means the statistic is "n.a.",
@@ -157,7 +157,7 @@ def curve_statistic_ci(returns: np.ndarray, fn: Callable[[np.ndarray], float],
     which rules out BCa's jackknife and scipy's NaN handling. The ends are order statistics of
     the resamples (the lower end rounded down, the upper up: never an interpolation between
     two resamples, which would be meaningless for censored values). ``valid`` (E,) selects
-    experiments as in :func:`bench.metrics.learning_curve`.
+    experiments as in :func:`bench.metrics.valid_rows`.
     """
     rows = valid_rows(returns, valid, "curve_statistic_ci")
     e = rows.shape[0]

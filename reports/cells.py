@@ -11,12 +11,12 @@ final trial), plus each cell's provenance.
 
 Memory: a cell is read per seed and per column (``pyarrow.parquet``), keeping the trial records,
 the final trial's rows and the per-trial sums of the reward parts and events; whole
-trajectories are never loaded (the ``shaping`` grid stores ~1.3 GB of states).
+trajectories are never loaded (a long continuing grid stores every state of every step).
 
 The step-response table applies to a cell whose reward has a ``target`` with one value per
 state column, whose first state column is a wrapped angle, and whose experiments all start the
-final trial at the same angle, different from the target (the arm of Engel et al.: x_0 = [π, 0],
-φ_d = π/2); for other plants (e.g. the unicycle) it is left out.
+final trial at the same angle, different from the target (a set-point task of an angle); for
+other plants (e.g. the unicycle) it is left out.
 """
 
 from __future__ import annotations
@@ -33,8 +33,7 @@ from matplotlib.ticker import MaxNLocator
 from bench import metrics, stats, store
 from bench.errors import ResultsError
 from bench.seeding import Role, generator
-from reports.figures import _save as save
-from reports.figures import plt
+from reports.plotting import plt, save
 
 N_RESAMPLES = 2000  # per trial of a learning curve: a band for the eye, not a claim
 

@@ -7,10 +7,10 @@ responses, the reward components, the final-trial and (where it applies) step-re
 and its provenance (:mod:`reports.cells`); then the grid's provenance (grid file, versions,
 commit) and the commands that reproduce it. When the grid is a paper's (its claims file names
 it, or ``--paper`` is given for a paper-shaped grid of another name), the paper's sections are
-added: the claims table (Tables 2 and 3 beside ours for ``engel2014``; our thresholds for the
-navigation paper ``shaping``) and its figures (Figs. 3-8, or the navigation figures). A claim
-that cannot be evaluated on the stored results (e.g. too few blocks, a missing cell) is an
-inconclusive verdict with its error; the rest of the report is still built. The claims are
+added: the claims table and what the paper's module ``<package>.report`` supplies (see
+:func:`paper_report`). A claim that cannot be evaluated on the stored results (e.g. too few
+blocks, a missing cell) is an inconclusive verdict with its error; the rest of the report is
+still built. The claims are
 evaluated under the claims file's base seeds that are stored; the figures and per-cell sections
 show the first of them.
 
@@ -26,22 +26,13 @@ import html
 import json
 import time
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
-import numpy as np
-
-from bench import atomic, metrics, store
+from bench import atomic, catalog, store
 from bench.errors import ResultsError
-from bench.seeding import Role, generator
 from reports import cells as cell_sections
 from reports import sensitivity
-
-REPORTED = ("engel2014", "shaping")  # papers with figures (the nightly builds their reports)
-
-NAV_NOTE = ("The paper gives no numbers and no experiment: claims N1–N3 are our measurable "
-            "reading of its arguments, and every threshold (tolerance) below is ours; the "
-            "claims file says which choices were made before any run and which after a first "
-            "one.")
 
 
 # ---------------------------------------------------------------- claims
@@ -57,7 +48,7 @@ class ClaimsPart:
 
     paper: str
     title: str
-    navigation: bool
+    report: ModuleType | None  # the paper's report module (paper_report)
     heading: str
     note: str
     markdown: str
@@ -65,6 +56,21 @@ class ClaimsPart:
     check: claims.Check
     seed: int | None           # the base seed whose cells the figures show
     cells: list[Any]           # the claims engine's cells of that seed (navigation figures)
+
+
+def paper_report(paper: str) -> ModuleType | None:
+    """The module ``<package>.report`` of a registered paper, None if it has none. It may
+    define ``HEADING`` (the claims section's title), ``NOTE`` (a paragraph before the claims),
+    ``claims_extra(results, grid, check, cells) -> (markdown, html) | None`` (more after the
+    claims tables) and ``figures_of(results, grid, cells, seed, out) -> [(file, caption)]`` (the
+    paper's figures, drawn into ``out`` from the claims engine's cells of base seed ``seed``)."""
+    pkg = catalog.papers().get(paper)
+    return pkg.submodule("report") if pkg is not None else None
+
+
+def reported(paper: str) -> bool:
+    """Whether ``paper`` has report sections of its own (the nightly builds its report)."""
+    return paper_report(paper) is not None
 
 
 def paper_of_grid(grid: str) -> str | None:
@@ -130,7 +136,6 @@ def _claims_section(paper: str, results: Path, grid: str) -> ClaimsPart:
     """Evaluate ``paper``'s claims on the stored cells of ``grid`` (under the claims file's base
     seeds that are stored) and render them. A claim that cannot be evaluated on these results
     is an inconclusive verdict with its error."""
-    from reports import navigation
     cf = claims.load_claims(paper)
     seeds = claims.stored_seeds(cf, results, grid)
     cells_by_seed = {s: cf.module.load_cells(Path(results), grid, s) for s in seeds}
@@ -138,74 +143,20 @@ def _claims_section(paper: str, results: Path, grid: str) -> ClaimsPart:
         raise ResultsError(f"no cells of grid {grid} under {results}", f"run rewardlab run {grid}")
     check = claims.check_loaded(cf, results, grid=grid, seeds=seeds,
                                 cells_by_seed=cells_by_seed)
-    nav = navigation.is_navigation(cf)
-    heading = ("Claims (the thresholds are ours: the paper gives no numbers)" if nav
-               else "Claims (Tables 2 and 3 beside ours)")
+    rep = paper_report(cf.paper)
+    heading = getattr(rep, "HEADING", "Claims")
     markdown, html_ = "\n".join(_claims_markdown(check)), _claims_html(check)
-    reference = _oracle_reference(results, grid, check, cells_by_seed[seeds[0]]) \
-        if not nav else None
-    if reference is not None:
-        markdown += "\n\n" + reference[0]
-        html_ += reference[1]
+    extra = getattr(rep, "claims_extra", None)
+    more = extra(results, grid, check, cells_by_seed[seeds[0]]) if extra else None
+    if more is not None:
+        markdown += "\n\n" + more[0]
+        html_ += more[1]
     intro = (f"Experiments {cf.experiments}, reading {claims.reading_text(cf.reading)}, base "
              f"seeds {', '.join(str(s) for s in seeds)}.")
-    return ClaimsPart(paper=cf.paper, title=cf.title, navigation=nav, heading=heading,
-                      note=" ".join(x for x in (NAV_NOTE if nav else "", intro) if x),
+    return ClaimsPart(paper=cf.paper, title=cf.title, report=rep, heading=heading,
+                      note=" ".join(x for x in (getattr(rep, "NOTE", ""), intro) if x),
                       markdown=markdown, html=html_,
                       check=check, seed=seeds[0], cells=cells_by_seed[seeds[0]])
-
-
-ORACLE_GRID = "{grid}-oracle"
-"""The optimal-control reference of an arm paper's grid (``rewardlab run engel2014-oracle``)."""
-
-
-def _oracle_reference(results: Path, grid: str, check: claims.Check,
-                      cells: list[Any]) -> tuple[str, str] | None:
-    """The oracle row beside Tables 2 and 3: per reward, the paper's steady-state error, ours
-    (the T3 claim's estimate and CI under the first base seed) and the optimal-control oracle's
-    (``learners/oracle.py``, stored under ``<grid>-oracle``), with the greedy trial's return of
-    both. None when no oracle results are stored beside the grid's."""
-    oracle_grid = ORACLE_GRID.format(grid=grid)
-    if not (Path(results) / oracle_grid / "index.json").is_file():
-        return None
-    oracle = {}
-    for entry in store.read_index(results, oracle_grid):
-        folder = store.grid_dir(results, oracle_grid) / entry["key"]
-        doc = store.read_cell(folder)["document"]
-        traj = store.load_trajectories(folder)
-        target = float(doc["reward"]["config"]["target"][0])
-        sse = metrics.steady_state_error(traj.states[:, -1, :, 0], target)
-        oracle[doc["reward"]["name"]] = (float(np.nanmean(sse)),
-                                         float(np.nanmean(traj.returns[:, -1])))
-    seed = check.seeds[0]
-    by_id = {r.claim.id: r for r in check.results}
-    ours_return = {c.document["reward"]["name"]: float(np.nanmean(c.returns[:, -1]))
-                   for c in cells if getattr(c, "returns", None) is not None}
-    rows = [("reward", "paper Table 3 SSE", f"MLAC SSE (seed {seed}, 95 % CI)",
-             "oracle SSE", "MLAC greedy return (mean)", "oracle return",
-             "paper Table 2 rise / settling")]
-    order = [r.claim.id for r in check.results]
-    for name, (o_sse, o_ret) in sorted(oracle.items(), key=lambda kv: (
-            order.index(f"T3-{kv[0]}") if f"T3-{kv[0]}" in order else len(order), kv[0])):
-        t3 = by_id.get(f"T3-{name}")
-        v = t3.by_seed[seed] if t3 is not None else None
-        t2 = [by_id[i].by_seed[seed].paper for i in (f"T2-rise-{name}", f"T2-settling-{name}")
-              if i in by_id]
-        rows.append((name, v.paper if v else "n.a.", f"{v.ours} {v.ci}" if v else "n.a.",
-                     f"{o_sse:.2e} rad", f"{ours_return.get(name, float('nan')):.2f}",
-                     f"{o_ret:.2f}", " / ".join(t2) if t2 else "n.a."))
-    why = ("Optimal-control reference (`learners/oracle.py`, grid "
-           f"`{oracle_grid}`: modified policy iteration on a fine state grid, the plant's own "
-           "step and the reward plugin, gamma of the grid; it does not learn, so Table 2's "
-           "learning-curve times do not apply to it). Where the oracle's steady-state error is "
-           "near zero, a learner's steady-state error under that reward is a property of the "
-           "learner, not of the reward.")
-    md = "\n".join(["### Optimal-control reference", "", why, "", claims._md_table(rows)])
-    e = html.escape
-    body = "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in rows[1:])
-    head = "".join(f"<th>{e(c)}</th>" for c in rows[0])
-    return md, (f"<h3>Optimal-control reference</h3><p>{e(why)}</p><table><tr>{head}</tr>"
-                f"{body}</table>")
 
 
 # ---------------------------------------------------------------- grid choice
@@ -273,7 +224,6 @@ def build(results: Path, paper: str | None = None, out: Path | None = None,
 
 
 def _build(results: Path, paper: str | None, out: Path, grid: str | None) -> dict[str, Any]:
-    from reports import navigation
     start = time.perf_counter()
     grid = choose_grid(results, grid, paper)
     extra: list[tuple[str, str, str, list[tuple[str, str]]]] = []
@@ -293,11 +243,9 @@ def _build(results: Path, paper: str | None, out: Path, grid: str | None) -> dic
     overview = [("learning_curves.png", cell_sections.learning_curves(
         summaries, out / "learning_curves.png"))]
     paper_figs: list[tuple[str, str]] = []
-    if part is not None and part.navigation:
-        rng = generator(summaries[0].base_seed, 0, Role.STATISTICS)
-        paper_figs = navigation.figures(results, grid, part.cells, rng, out)
-    elif part is not None:
-        paper_figs = _arm_figures(results, grid, out, part.seed)
+    draw = getattr(part.report, "figures_of", None) if part is not None else None
+    if draw is not None:
+        paper_figs = draw(results, grid, part.cells, part.seed, out)
     per_cell = []
     for i, cell in enumerate(summaries):
         name = f"cell{i + 1:02d}_{cell.key}.png"
@@ -318,48 +266,6 @@ def _build(results: Path, paper: str | None, out: Path, grid: str | None) -> dic
             "seconds": time.perf_counter() - start}
 
 
-def _cells_by_reward(results: Path, grid: str,
-                     seed: int | None = None) -> tuple[dict[str, Any], dict[str, dict]]:
-    trajs, records = {}, {}
-    for entry in store.read_index(results, grid, seed):
-        folder = store.grid_dir(results, grid) / entry["key"]
-        record = store.read_cell(folder)
-        name = record["document"]["reward"]["name"]
-        if len(entry["axes"]) > 1 or name in trajs:
-            continue  # ablation axes: the report shows the paper's cells
-        trajs[name] = store.load_trajectories(folder)
-        records[name] = record
-    return trajs, records
-
-
-def _arm_figures(results: Path, grid: str, out: Path,
-                 seed: int | None = None) -> list[tuple[str, str]]:
-    """Figs. 3-8 of the arm paper (engel2014) from the trajectories of its reward cells (under
-    the first stored base seed of its claims file)."""
-    from reports import figures
-    trajs, records = _cells_by_reward(results, grid, seed)
-    if not trajs:
-        raise ResultsError(f"no cells of grid {grid} under {results}", f"run rewardlab run {grid}")
-    first = next(iter(records.values()))["document"]
-    target = float(first["reward"]["config"]["target"][0])
-    q = tuple(first["reward"]["config"]["q"])
-    gamma = float(first["schedule"]["discount"])
-    rng = generator(int(first["schedule"]["base_seed"]), 0, Role.STATISTICS)
-    figs: list[tuple[str, str]] = []
-
-    def fig(name: str, draw: Any, *args: Any) -> None:
-        figs.append((name, draw(*args, out / name)))
-
-    fig("fig3_8_step_responses.png", figures.step_responses, trajs, target)
-    fig("fig7_learning_curves.png", figures.learning_curves, trajs, rng)
-    if "quadratic" in trajs:
-        fig("fig4_5_cumulative_parts.png", figures.cumulative_parts, trajs["quadratic"], target,
-            gamma)
-        fig("fig6_normalised_discounted.png", figures.normalised_discounted_rewards,
-            trajs["quadratic"], target, q, gamma)
-    return figs
-
-
 # ---------------------------------------------------------------- provenance
 
 def _provenance(results: Path, grid: str, summaries: list[Any]) -> dict[str, Any]:
@@ -375,10 +281,10 @@ def _provenance(results: Path, grid: str, summaries: list[Any]) -> dict[str, Any
 
 def _run_command(results: Path, grid: str, prov: dict[str, Any]) -> str:
     """``rewardlab run`` of the stored grid file, with the overrides the stored cells show."""
-    from bench.grid import PAPERS, Grid
+    from bench.grid import Grid
     source = prov["grid_source"]
-    builtin = PAPERS / grid / "grid.toml"
-    if source is not None and builtin.is_file() and builtin.read_text() == source:
+    builtin = catalog.grids().get(grid)
+    if source is not None and builtin is not None and builtin.read_text() == source:
         spec = grid
     else:
         spec = str(store.grid_dir(results, grid) / "grid.toml")

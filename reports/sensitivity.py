@@ -1,6 +1,6 @@
 """The sensitivity section of a report: how every claim of a paper moves when one learner
-parameter is changed at a time (grid ``<paper grid>-sensitivity``, e.g.
-``bench/papers/engel2014-sensitivity``).
+parameter is changed at a time (grid ``<paper grid>-sensitivity``: a paper's study
+``bench/papers/<paper>/sensitivity/grid.toml``, :mod:`bench.catalog`).
 
 Such a grid has the paper grid's axes plus a ``variant`` axis whose values each set one
 parameter (``{}`` is the paper grid's own setting, the baseline). For every variant the paper's
@@ -42,7 +42,7 @@ AXIS = "variant"
 
 
 def base_grid(grid: str) -> str | None:
-    """The paper grid a sensitivity grid varies (``engel2014-sensitivity`` -> ``engel2014``)."""
+    """The paper grid a sensitivity grid varies (``<paper>-sensitivity`` -> ``<paper>``)."""
     return grid[:-len(SUFFIX)] if grid.endswith(SUFFIX) and len(grid) > len(SUFFIX) else None
 
 
@@ -89,8 +89,7 @@ def analyse(paper: str, results: Path, grid: str) -> Analysis:
         raise ResultsError(f"no cells of grid {grid} under {results}", f"run rewardlab run {grid}")
     if any(AXIS not in c.axes for c in cells):
         raise ResultsError(f"grid {grid} has no '{AXIS}' axis: it is not a sensitivity grid",
-                           f"give its variants as a '{AXIS}' axis (see "
-                           "bench/papers/engel2014-sensitivity/grid.toml)")
+                           f"give its variants as a '{AXIS}' axis")
     groups: dict[str, list[Any]] = {}
     for c in cells:
         groups.setdefault(_variant_key(c), []).append(

@@ -1,4 +1,5 @@
-"""Metrics of Engel et al.: hand-computed cases, the step_info cross-check, properties."""
+"""Metrics of Engel et al. (bench/papers/engel2014/metrics.py) and the generic step-response
+metrics (bench/metrics.py): hand-computed cases, the step_info cross-check, properties."""
 
 import math
 
@@ -11,16 +12,18 @@ from hypothesis.extra.numpy import arrays
 
 from bench.metrics import (
     MetricError,
+    normalised_response,
+    steady_state_error,
+    step_response_metrics,
+)
+from bench.papers.engel2014.metrics import (
     cumulative_reward_parts,
     final_value,
     learning_curve,
     learning_rise_time,
     learning_settling_time,
     normalise_curve,
-    normalised_response,
-    steady_state_error,
     steady_state_summary,
-    step_response_metrics,
     trial_returns,
 )
 from bench.types import ArraySpec, wrap_angle

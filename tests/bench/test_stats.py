@@ -10,7 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from bench.metrics import MetricError, learning_settling_time, normalise_curve
+from bench.metrics import MetricError
+from bench.papers.engel2014.metrics import learning_settling_time, normalise_curve
 from bench.seeding import Role, generator
 from bench.stats import (
     bootstrap_ci,

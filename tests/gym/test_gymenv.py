@@ -17,7 +17,7 @@ from bench.errors import ConfigError, GridError
 from bench.executor import run_grid
 from bench.grid import Grid
 
-IDS = [f"rewardlab/{name}" for name in gymenv.ENVS]
+IDS = [f"rewardlab/{name}" for name in gymenv.envs()]
 # check_env's advice that these spaces trigger (the plant's own bounds, on purpose: the arm's
 # voltage is ±10 V and its angular velocity is unbounded)
 ADVICE = ("symmetric and normalized space", "minimum value is -infinity",
@@ -34,7 +34,7 @@ def test_every_environment_passes_gymnasiums_checker(env_id):
     other = [str(w.message) for w in caught if not issubclass(w.category, ResourceWarning)
              and not any(a in str(w.message) for a in ADVICE)]
     assert not other, other
-    assert env.spec.max_episode_steps == Grid.load(gymenv.ENVS[env_id.split("/")[1]][0]).steps
+    assert env.spec.max_episode_steps == Grid.load(gymenv.envs()[env_id.split("/")[1]][0]).steps
 
 
 def test_the_module_prefix_form_registers_by_itself():

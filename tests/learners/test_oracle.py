@@ -1,4 +1,5 @@
-"""The optimal-control oracle (learners/oracle.py): known answers, the contract, the cache.
+"""The optimal-control oracle (learners/oracle*.py): known answers, the contract, the cache;
+and the arm paper's oracle study (bench/papers/engel2014/oracle_study.py).
 
 Known answers:
 
@@ -10,13 +11,14 @@ Known answers:
   and lies exactly on the grid, so the oracle must reproduce it to the VI tolerance.
 
 The tests use coarse grids (seconds each); the plugin's default resolution is justified by
-``python -m learners.oracle --convergence``, not here.
+``python -m bench.papers.engel2014.oracle_study --convergence``, not here.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import os
 
 import numpy as np
 import pytest
@@ -26,8 +28,9 @@ from bench import checks
 from bench import config as bconfig
 from bench.errors import ConfigError, RewardlabError
 from bench.grid import Grid, resolve_all
+from bench.papers.engel2014 import oracle_study
 from bench.types import ArraySpec, wrap_angle
-from learners import oracle as oracle_mod
+from learners import oracle_cache
 from learners.oracle import Oracle, OracleConfig
 from plants.arm import Arm, ArmConfig
 from rewards.arm import Absolute, Quadratic, SetPointConfig
@@ -38,11 +41,11 @@ GAMMA = 0.97
 @pytest.fixture(autouse=True)
 def _private_cache(tmp_path, monkeypatch):
     """Every test gets an empty on-disk cache of its own and an empty in-process cache."""
-    monkeypatch.delenv(oracle_mod.CACHE_ENV, raising=False)
+    monkeypatch.delenv(oracle_cache.CACHE_ENV, raising=False)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
-    oracle_mod.clear_memory_cache()
+    oracle_cache.clear_memory_cache()
     yield
-    oracle_mod.clear_memory_cache()
+    oracle_cache.clear_memory_cache()
 
 
 def build(plant, reward, **overrides):
@@ -404,7 +407,7 @@ def test_rewardlab_run_of_an_oracle_grid_and_its_summary(tmp_path):
     assert cli.main(["run", str(path), "--out", str(out), "--workers", "1", "--log", "none",
                      "--progress", "none"]) == 0
     buf = io.StringIO()
-    oracle_mod.summary(out, "engel2014-oracle", out=buf)
+    oracle_study.summary(out, "engel2014-oracle", out=buf)
     rows = [line for line in buf.getvalue().splitlines() if line.startswith("| ")][1:]
     assert [r.split("|")[1].strip() for r in rows] == ["quadratic", "absolute", "sqrt"]
     assert all("32x33 x 11" in r for r in rows)
@@ -422,14 +425,14 @@ def test_convergence_command_prints_a_table_and_a_verdict(tmp_path):
     # the command solves afresh (no disk cache) and leaves the environment as it was.
     import io
     out = io.StringIO()
-    ok = oracle_mod.convergence(rewards=["quadratic"], levels=["16x17x5", "24x25x7"],
+    ok = oracle_study.convergence(rewards=["quadratic"], levels=["16x17x5", "24x25x7"],
                                 searches=["1x5x2", "2x5x2"], level_search="1x5x2", out=out)
     text = out.getvalue()
     assert "| 16x17 x 5 |" in text and "| 24x25 x 7 |" in text
     assert "| 1 x 5 x 2 |" in text and "| 2 x 5 x 2 |" in text
     assert text.count("converged.") == 2
     assert ("NOT converged" in text) != ok
-    assert oracle_mod.CACHE_ENV not in oracle_mod.os.environ
+    assert oracle_cache.CACHE_ENV not in os.environ
     assert cache_files(tmp_path) == []
 
 
@@ -446,7 +449,7 @@ def test_cache_in_memory_then_on_disk_then_invalidated(tmp_path):
     assert len(files) == 1 and files[0].stem == first.solution.key
     _, _, again = coarse_arm()
     assert again.solution is first.solution  # in-process
-    oracle_mod.clear_memory_cache()
+    oracle_cache.clear_memory_cache()
     _, _, loaded = coarse_arm()
     assert loaded.solution.info["source"] == "disk"
     assert np.array_equal(loaded.solution.V, first.solution.V)
@@ -485,7 +488,7 @@ def test_a_corrupt_cache_file_is_recomputed(tmp_path):
     _, _, first = coarse_arm()
     path = cache_files(tmp_path)[0]
     path.write_bytes(b"not a zip file")
-    oracle_mod.clear_memory_cache()
+    oracle_cache.clear_memory_cache()
     _, _, again = coarse_arm()
     assert again.solution.info["source"] == "computed"
     assert np.array_equal(again.solution.V, first.solution.V)
@@ -494,7 +497,7 @@ def test_a_corrupt_cache_file_is_recomputed(tmp_path):
 
 
 def test_cache_off_writes_nothing(tmp_path, monkeypatch):
-    monkeypatch.setenv(oracle_mod.CACHE_ENV, "off")
+    monkeypatch.setenv(oracle_cache.CACHE_ENV, "off")
     coarse_arm()
     assert cache_files(tmp_path) == []
 

@@ -12,7 +12,7 @@ import pytest
 
 from bench import runner
 from bench.grid import Grid, resolve_all
-from bench.perf import compiled, run_compiled
+from bench.throughput import compiled, run_compiled
 
 B = 4
 

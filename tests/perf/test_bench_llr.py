@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bench.perf import build
+from bench.throughput import build
 from bench.seeding import Role, generators
 from bench.types import Transition, wrap_angle
 from learners.llr import LLR, LLRSpec

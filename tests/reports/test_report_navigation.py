@@ -51,7 +51,7 @@ def results(tmp_path_factory):
 
 
 def test_shaping_is_reported_nightly():
-    assert "shaping" in report.REPORTED and "engel2014" in report.REPORTED
+    assert report.reported("shaping") and report.reported("engel2014")
 
 
 def test_report_writes_html_markdown_and_navigation_figures(results, tmp_path, capsys):
@@ -108,7 +108,7 @@ def test_navigation_figures_read_only_what_they_need(results, tmp_path, monkeypa
 
 
 def test_paths_pick_the_differential_cells_and_label_learners(results):
-    from reports import navigation
+    from bench.papers.shaping import figures as navigation
     cells = claims.load_claims("shaping").module.load_cells(results, "shaping", None)
     chosen = navigation._differential(cells)
     assert [navigation.reward_of(c) for c in chosen] == ["sparse", "shaped"]
@@ -140,7 +140,7 @@ def test_engel_report_shows_the_oracle_row_beside_tables_2_and_3(tmp_path, monke
     text = re.sub(r"(?m)^trials = \d+.*", "trials = 30",
                   re.sub(r"(?m)^experiments = \d+", "experiments = 4", text))
     (tmp_path / "engel.toml").write_text(text)
-    oracle = (Path(__file__).parents[2] / "bench" / "papers" / "engel2014-oracle" / "grid.toml")
+    oracle = (Path(__file__).parents[2] / "bench" / "papers" / "engel2014" / "oracle" / "grid.toml")
     # the contract checker's coarse grid: a few seconds per reward
     coarse = ('name = "oracle"\npoints = [24, 25]\nactions = 9\nsearch_actions = 9\n'
               'refine = 4\ntolerance = 1e-6')

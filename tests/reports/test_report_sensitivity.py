@@ -15,7 +15,7 @@ from bench.grid import Grid
 from bench.executor import run_grid
 from reports import report, sensitivity
 
-GRID = Path(__file__).parents[2] / "bench" / "papers" / "engel2014-sensitivity" / "grid.toml"
+GRID = Path(__file__).parents[2] / "bench" / "papers" / "engel2014" / "sensitivity" / "grid.toml"
 VARIANTS = '[{}, { "learner.sigma" = 0.5 }, { "learner.sigma" = 2.0 }]'
 
 

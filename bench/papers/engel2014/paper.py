@@ -1,7 +1,7 @@
 """The arm paper's claims glue (Engel et al., ``001_04568ab9104054c1``): cells, metrics,
 readings and its own claim kind, for ``bench/papers/engel2014/claims.toml``.
 
-Metrics (the formulas are :mod:`bench.metrics`):
+Metrics (the formulas are :mod:`bench.papers.engel2014.metrics` and :mod:`bench.metrics`):
 
 - ``steady_state_error``: Table 3, per experiment, of the final greedy trial;
 - ``reach_time``: Fig. 8, the time the final greedy response first reaches 90 % of the way to
@@ -37,9 +37,11 @@ from typing import Any
 
 import numpy as np
 
-from bench import metrics, store
+from bench import metrics as response
+from bench import store
 from bench.claimkinds import Context, Outcome, difference_part, short_name, std_difference_part
 from bench.paper import Cell, CurveMetric, ExperimentMetric, Reading, Values
+from bench.papers.engel2014 import metrics
 from bench.verdicts import ABOVE_ZERO
 
 C_FINAL = 25
@@ -91,13 +93,13 @@ def load_cells(results: Path, grid: str, seed: int | None) -> list[ArmCell]:
 
 def steady_state_error(cell: ArmCell, reading: Reading) -> Values:
     """Table 3: mean |wrap(φ^d − φ)| over the last 25 samples of the final greedy trial."""
-    return Values(metrics.steady_state_error(cell.final_phi, cell.target, last=LAST_SAMPLES))
+    return Values(response.steady_state_error(cell.final_phi, cell.target, last=LAST_SAMPLES))
 
 
 def reach_time(cell: ArmCell, reading: Reading) -> Values:
     """Fig. 8: time of the first sample at ≥ 90 % of the way to the target; a response that
     never gets there counts as the trial's length T_t, censored (it is at least that late)."""
-    t = metrics.step_response_metrics(cell.final_phi, cell.start, cell.target,
+    t = response.step_response_metrics(cell.final_phi, cell.start, cell.target,
                                       cell.dt).reach_time
     never = np.isnan(t) & ~np.asarray(cell.diverged, bool)
     return Values(np.where(never, cell.trial_duration, t), censored=never)

@@ -16,22 +16,18 @@ from typing import Any
 import numpy as np
 import pyarrow.parquet as pq
 
-from bench import claims, store
+from bench import store
+from bench.errors import ResultsError
 from bench.papers.shaping import metrics as nav_metrics
 from bench.papers.shaping import paper as shaping
 from bench.papers.shaping.paper import NavCell
-from bench.errors import ResultsError
-from reports.figures import _save as save
-from reports.figures import plt
+from plants.unicycle import STAGE2_OBSTACLES, UnicycleConfig
+from reports.plotting import plt, save
 
 REWARD_COLOURS = {"sparse": "#d62728", "shaped": "#1f77b4", "robotis": "#2ca02c"}
 LEARNER_STYLES = ("-", "--", ":", "-.")
 PATH_COLUMNS = ("state.x", "state.y", "state.goal_x", "state.goal_y", "event.goal",
                 "event.collision")
-
-
-def is_navigation(claims_file: claims.ClaimsFile) -> bool:
-    return claims_file.module.module is shaping
 
 
 # ---------------------------------------------------------------- cell names
@@ -89,7 +85,6 @@ def _bootstrap_band(rows: np.ndarray, rng: np.random.Generator,
 
 def _arena(document: dict[str, Any]) -> dict[str, Any]:
     """The arena geometry of a unicycle cell (defaults of plants/unicycle.py)."""
-    from plants.unicycle import STAGE2_OBSTACLES, UnicycleConfig
     cfg = dict(document["plant"].get("config", {}))
     d = UnicycleConfig()
     half = float(cfg.get("arena", d.arena)) / 2

@@ -1,7 +1,5 @@
 """Our versions of the arm paper's figures (Engel et al., Figs. 3-8), from stored results only.
 
-The navigation paper's figures are in :mod:`reports.navigation`.
-
 Each function takes loaded trajectories (``bench.store.load_trajectories``) and a path, draws
 one PNG with matplotlib (Agg: no display needed) and returns its caption.
 """
@@ -9,17 +7,15 @@ one PNG with matplotlib (Agg: no display needed) and returns its caption.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from bench import metrics  # noqa: E402
-from bench.runner import Trajectories  # noqa: E402
-from bench.types import wrap_angle  # noqa: E402
+from bench import metrics as response
+from bench.papers.engel2014 import metrics
+from bench.runner import Trajectories
+from bench.types import wrap_angle
+from reports.plotting import plt
+from reports.plotting import save as _save
 
 COLOURS = {"quadratic": "#1f77b4", "absolute": "#d62728", "sqrt": "#2ca02c"}
 
@@ -34,13 +30,6 @@ def _time(traj: Trajectories) -> np.ndarray:
     return np.arange(traj.info["steps"] + 1) * traj.info["dt"]
 
 
-def _save(fig: Any, path: Path, rect: tuple[float, float, float, float] | None = None) -> None:
-    """Lay out (within ``rect`` of the figure, leaving room for a figure legend) and save."""
-    fig.tight_layout(rect=rect)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
 def step_responses(cells: dict[str, Trajectories], target: float, path: Path) -> str:
     """Figs. 3 and 8: the final greedy step response per reward, median experiment (by
     steady-state error) with the band of the middle 50 % of experiments."""
@@ -50,7 +39,7 @@ def step_responses(cells: dict[str, Trajectories], target: float, path: Path) ->
         ok = ~traj.diverged
         phi = _unwrapped_phi(traj)[ok]
         t = _time(traj)
-        sse = metrics.steady_state_error(traj.states[ok, -1, :, 0], target)
+        sse = response.steady_state_error(traj.states[ok, -1, :, 0], target)
         median = int(np.argsort(sse)[len(sse) // 2])
         q25, q75 = np.percentile(phi, [25, 75], axis=0)
         c = COLOURS.get(name, "k")
@@ -117,7 +106,7 @@ def cumulative_parts(traj: Trajectories, target: float, gamma: float, path: Path
     """Figs. 4 and 5: step responses of two policies (largest and smallest steady-state error)
     and the position/velocity parts of their cumulative reward, undiscounted and discounted."""
     ok = np.flatnonzero(~traj.diverged)
-    sse = metrics.steady_state_error(traj.states[ok, -1, :, 0], target)
+    sse = response.steady_state_error(traj.states[ok, -1, :, 0], target)
     picks = {"policy 1 (largest SSE)": ok[int(np.argmax(sse))],
              "policy 2 (smallest SSE)": ok[int(np.argmin(sse))]}
     t = _time(traj)
@@ -161,7 +150,7 @@ def normalised_discounted_rewards(traj: Trajectories, target: float, q: tuple[fl
     """Fig. 6: the discounted cumulative reward of the three reward functions along one step
     response (the quadratic reward's median experiment), each normalised to [0, 1]."""
     ok = np.flatnonzero(~traj.diverged)
-    sse = metrics.steady_state_error(traj.states[ok, -1, :, 0], target)
+    sse = response.steady_state_error(traj.states[ok, -1, :, 0], target)
     row = ok[int(np.argsort(sse)[len(sse) // 2])]
     x_next = traj.states[row, -1, 1:]
     e_phi = np.abs(wrap_angle(target - x_next[:, 0]))
