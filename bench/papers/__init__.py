@@ -1,1 +1,2 @@
-"""Papers as plugins: one folder per paper (grid.toml, claims.toml, its module)."""
+"""The project's own papers, one package each (registered in ``pyproject.toml``'s
+``rewardlab.papers`` group; :mod:`bench.catalog` says what a paper's folder holds)."""
