@@ -55,7 +55,7 @@ class ClaimsPart:
     html: str
     check: claims.Check
     seed: int | None           # the base seed whose cells the figures show
-    cells: list[Any]           # the claims engine's cells of that seed (navigation figures)
+    cells: list[Any]           # the claims engine's cells of that seed (the paper's figures)
 
 
 def paper_report(paper: str) -> ModuleType | None:
