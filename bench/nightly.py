@@ -34,7 +34,7 @@ from bench.config import canonical_json
 from bench.executor import check_out, run_grid
 from bench.grid import Grid
 from bench.seeding import Role, generator
-from reports.report import REPORTED, build
+from reports.report import build, reported
 
 LAST_TRIALS = 25
 
@@ -147,8 +147,7 @@ def _night(loaded: list[Grid], out: Path, date: str, force: bool, workers: int |
     summary: dict[str, Any] = {"date": date, "grids": {}, "claims": {}, "metrics": {},
                                "reports": {}}
     failed = False
-    papers = [claims.load_claims(p.parent.name, (claims_files or {}).get(p.parent.name))
-              for p in sorted(claims.PAPERS.glob("*/claims.toml"))]
+    papers = [claims.load_claims(p, (claims_files or {}).get(p)) for p in claims.papers()]
     for grid in loaded:
         mine = [cf for cf in papers if cf.grid == grid.name]
         computed: dict[str, int] = {}
@@ -176,7 +175,7 @@ def _night(loaded: list[Grid], out: Path, date: str, force: bool, workers: int |
                                                   "ci": v.ci, "n": v.n}
                                          for s, v in r.by_seed.items()}}
                 for r in check.results}
-            if cf.paper in REPORTED:
+            if reported(cf.paper):
                 build(results, cf.paper, night / cf.paper)
                 summary["reports"][cf.paper] = str(night / cf.paper / "report.html")
     prev = _previous(out, date)
