@@ -11,9 +11,9 @@ from typing import Any
 
 import numpy as np
 
-from bench import registry
 from bench.errors import ContractError
-from bench.seeding import Role, generators
+from bench.plan import registry
+from bench.plan.seeding import Role, generators
 from bench.types import ArraySpec, Transition
 
 BASE_SEED = 12345

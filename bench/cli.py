@@ -184,7 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _load_grid(args: argparse.Namespace):
-    from bench.grid import Grid  # lazy: see the module docstring
+    from bench.plan.grid import Grid  # lazy: see the module docstring
     return Grid.load(args.grid).with_overrides(args.experiments, args.trials, args.steps,
                                                getattr(args, "seed", None))
 
@@ -197,7 +197,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.quick and not args.claims:
         raise RewardlabError("--quick goes with --claims", "add --claims")
     if args.claims:
-        from bench import claims  # lazy: see the module docstring
+        from bench.claims import engine as claims  # lazy: see the module docstring
         if args.seed is not None or args.experiments is not None:
             raise RewardlabError("--claims sets the base seeds and experiments itself",
                                  "drop --seed/--experiments, or drop --claims")
@@ -213,7 +213,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def _run_one(grid, args: argparse.Namespace) -> int:
-    from bench.executor import run_grid  # lazy: see the module docstring
+    from bench.run.executor import run_grid  # lazy: see the module docstring
     summary = run_grid(grid, Path(args.out), workers=args.workers, force=args.force,
                        progress=args.progress, log=args.log, rerun=not args.no_rerun,
                        mcap=not args.no_mcap, executor=args.executor, scheduler=args.scheduler,
@@ -252,8 +252,8 @@ def _run_one(grid, args: argparse.Namespace) -> int:
 
 
 def cmd_list(args: argparse.Namespace) -> int:
-    from bench import registry  # lazy: see the module docstring
     from bench.config import describe_fields  # lazy: see the module docstring
+    from bench.plan import registry  # lazy: see the module docstring
     broken: list[str] = []
     for kind in registry.KINDS:
         names = registry.available(kind)
@@ -285,9 +285,9 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def cmd_show(args: argparse.Namespace) -> int:
-    from bench import validate  # lazy: see the module docstring
-    from bench.executor import plan  # lazy: see the module docstring
-    from bench.grid import resolve_all  # lazy: see the module docstring
+    from bench.plan import validate  # lazy: see the module docstring
+    from bench.plan.grid import resolve_all  # lazy: see the module docstring
+    from bench.run.executor import plan  # lazy: see the module docstring
     grid = _load_grid(args)
     cells = resolve_all(grid)
     # what run refuses at plan time, show refuses too (one job per cell: the smallest plan)
@@ -310,13 +310,13 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 
 def cmd_claims(args: argparse.Namespace) -> int:
-    from bench import claims  # lazy: see the module docstring
+    from bench.claims import engine as claims  # lazy: see the module docstring
     results = Path(args.results)
     path = Path(args.claims_file) if args.claims_file else None
     seeds = tuple(args.seed) if args.seed else None
     tier = "quick" if args.quick else "full"
     if args.by is not None:
-        from bench import ablation  # lazy: see the module docstring
+        from bench.claims import ablation  # lazy: see the module docstring
         cf = claims.load_claims(args.paper, path, tier)
         rows = ablation.claims_by_axis(cf, results, args.grid or cf.grid, args.by)
         print(ablation.table(rows, args.by))
@@ -347,7 +347,7 @@ def cmd_claims(args: argparse.Namespace) -> int:
 
 
 def cmd_verify(args: argparse.Namespace) -> int:
-    from bench.verify import verify  # lazy: see the module docstring
+    from bench.store.verify import verify  # lazy: see the module docstring
     report = verify(Path(args.results))
     for path, why in report.problems:
         print(f"damaged: {path}: {why}")
@@ -418,7 +418,7 @@ def _one_line(text: str) -> str:
 def _os_error(err: OSError) -> str:
     """An OSError that escaped the commands (a folder that cannot be created, a file that
     cannot be read) as one line naming the path and the fix."""
-    from bench.atomic import STORAGE_ERRNOS  # lazy: see the module docstring
+    from bench.store.atomic import STORAGE_ERRNOS  # lazy: see the module docstring
     where = err.filename or ""
     what = err.strerror or str(err)
     fix = STORAGE_ERRNOS.get(err.errno or -1, "check the path and its permissions")

@@ -8,7 +8,7 @@
     obs, info = env.reset(seed=7)                       # = experiment 7 of the id's grid
 
 Ids (``rewardlab/<Plant>-<reward>-v0``): each paper declares its own (``GYM_ENVS`` of its
-package: id -> (grid, reward name), :mod:`bench.catalog`); :func:`envs` gathers them.
+package: id -> (grid, reward name), :mod:`bench.plan.catalog`); :func:`envs` gathers them.
 
 Registration: importing this module registers the ids. Gymnasium 1.x has no plugin loader (0.26-0.29 called the ``gymnasium.envs`` entry points, which
 ``pyproject.toml`` still declares, :func:`register_envs`; 1.0 removed the loader), so an install
@@ -16,14 +16,14 @@ puts ``rewardlab-gymnasium.pth`` into site-packages, which imports this module r
 first ``import gymnasium`` (:mod:`_rewardlab_gymnasium`). The ``"bench.gymenv:<id>"`` form of
 ``make`` imports it too.
 
-What an environment is, following ``bench/runner.py`` (the only training loop) exactly:
+What an environment is, following ``bench/run/runner.py`` (the only training loop) exactly:
 
 - the plant and the reward are built from a grid's cell (``grid``: a built-in name or a grid
   file; ``reward``: the cell's ``reward.name``; ``plant_config`` / ``reward_config`` override
   parameters), through the plugin registry, so they are the grid's plugins with the grid's
   parameters;
 - ``reset(seed=s)`` is experiment ``s`` of that grid: the start state is
-  ``plant.initial_state`` on the generator ``bench.seeding.generator(base_seed, s,
+  ``plant.initial_state`` on the generator ``bench.plan.seeding.generator(base_seed, s,
   Role.PLANT_INIT)`` and the plant's events (new goals) draw from ``Role.PLANT_EVENTS``,
   ``base_seed`` being the grid's ``seed`` unless the ``base_seed`` kwarg says otherwise. A
   ``reset()`` without a seed starts the *next trial* of the same experiment, as the runner's
@@ -61,10 +61,10 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from bench import catalog, registry
 from bench import config as cfg
 from bench.errors import GridError
-from bench.seeding import Role, generator
+from bench.plan import catalog, registry
+from bench.plan.seeding import Role, generator
 
 NAMESPACE = "rewardlab"
 
@@ -121,7 +121,7 @@ def build_task(grid: str | None = None, reward: str | None = None,
     """The plant and reward of the first cell of ``grid`` (:func:`default_grid` if None) whose
     ``reward.name`` is ``reward`` (the first cell if None), with ``plant_config`` /
     ``reward_config`` applied on top."""
-    from bench.grid import Grid
+    from bench.plan.grid import Grid
     g = Grid.load(default_grid() if grid is None else grid)
     cells = g.cells()
     if reward is not None:
@@ -162,7 +162,7 @@ def _parts(task: Task, x: np.ndarray, u: np.ndarray, x_next: np.ndarray,
 
 
 def _step(task: Task, x: np.ndarray, a: Any) -> tuple[np.ndarray, ...]:
-    """One batched step as bench/runner.py takes it: clip, plant, reward, observe."""
+    """One batched step as bench/run/runner.py takes it: clip, plant, reward, observe."""
     aspec = task.plant.action_spec
     u = np.asarray(a, dtype=np.float64).reshape(x.shape[0], aspec.size)
     u = np.clip(u, aspec.low_array, aspec.high_array)
@@ -373,7 +373,7 @@ def _scatter(values: np.ndarray, rows: np.ndarray, n: int) -> np.ndarray:
 
 def register_envs() -> None:
     """Register every id of :func:`envs` in the ``rewardlab`` namespace (idempotent)."""
-    from bench.grid import Grid
+    from bench.plan.grid import Grid
     steps = {}
     for name, (grid, reward) in envs().items():
         env_id = f"{NAMESPACE}/{name}"

@@ -4,7 +4,7 @@ A plugin (plant, reward, learner) that can be compiled writes its math as **row 
 numba functions that compute one experiment (row ``b``) of one step. Its batched Python methods
 (what the runner's Python loop, the Gymnasium environments and the tests call) loop the rows
 through those kernels (:func:`step_rows`, :func:`reward_rows`, :func:`act_rows`, ...), and the
-compiled trial loop (:mod:`bench.compiled`) calls the very same kernels, one row through all
+compiled trial loop (:mod:`bench.run.compiled`) calls the very same kernels, one row through all
 its trials. There is no second copy of a formula to keep in step: an edit of a kernel (or of a
 function it calls) changes both paths, and the results under one cell key cannot depend on
 which path ran.
@@ -331,7 +331,7 @@ def entry(fn: Any, arg_types: tuple[Any, ...]) -> Callable:
 
     Calling it skips numba's typing of the arguments (for a kernel's state, a tuple of many
     arrays, that costs more than a step of the batch): the caller guarantees the types, which
-    :func:`call` and :mod:`bench.compiled` take from the arguments of the first call."""
+    :func:`call` and :mod:`bench.run.compiled` take from the arguments of the first call."""
     key = (fn, arg_types)
     found = _entries.get(key)
     if found is None:

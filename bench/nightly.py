@@ -29,11 +29,15 @@ from typing import Any
 
 import numpy as np
 
-from bench import atomic, claims, lock, perfwatch, stats, store
+from bench.claims import engine as claims
+from bench.claims import stats
 from bench.config import canonical_json
-from bench.executor import check_out, run_grid
-from bench.grid import Grid
-from bench.seeding import Role, generator
+from bench.perf import watch as perfwatch
+from bench.plan.grid import Grid
+from bench.plan.seeding import Role, generator
+from bench.run.executor import check_out, run_grid
+from bench.store import atomic, lock
+from bench.store import results as store
 from reports.report import build, reported
 
 LAST_TRIALS = 25

@@ -37,10 +37,23 @@ import numpy as np
 from bench import kernels
 from bench.errors import ConfigError
 from bench.types import wrap_angle_kernel
-from learners.llr import (LLR, LLRSpec, Memory, Query, query_buffers, query_into, row_scratch,
-                          update_from)
-from learners.sac import (ActorCritic, ActorCriticState, SacConfig, _critic_at_next,
-                          _critic_at_x, _critic_step)
+from learners.llr import (
+    LLR,
+    LLRSpec,
+    Memory,
+    Query,
+    query_buffers,
+    query_into,
+    row_scratch,
+    update_from,
+)
+from learners.sac import (
+    ActorCritic,
+    SacConfig,
+    _critic_at_next,
+    _critic_at_x,
+    _critic_step,
+)
 
 
 @dataclass(frozen=True)

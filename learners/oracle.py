@@ -145,7 +145,7 @@ class Oracle:
                  plant: Any = None) -> None:
         if plant is None:
             raise ConfigError("learner oracle needs the plant (it plans with plant.step)",
-                              "run it through bench.runner, which passes plant= to learners "
+                              "run it through bench.run.runner, which passes plant= to learners "
                               "with needs_plant = True")
         if reward is None:
             raise ConfigError("learner oracle needs the reward", "pass the reward plugin")

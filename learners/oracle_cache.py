@@ -29,8 +29,8 @@ from typing import Any
 
 import numpy as np
 
-from bench import atomic
 from bench import config as bconfig
+from bench.store import atomic
 from learners.oracle_solver import Solution, StateGrid
 
 try:

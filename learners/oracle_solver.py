@@ -37,7 +37,6 @@ import numpy as np
 from bench.errors import ConfigError
 from bench.types import ArraySpec
 
-
 # --- the grid and multilinear interpolation --------------------------------------------------
 
 @dataclass(frozen=True)

@@ -27,7 +27,7 @@ size). ``batched = true`` calls it once per step with the whole batch: set it on
 policy whose rows are independent (elementwise NumPy, as :func:`arm_pd`).
 
 The cell key holds the policy's name and the code of the policy's module (and of the modules
-of its package that it imports: :meth:`Policy.code_modules`, :mod:`bench.fingerprint`), so an
+of its package that it imports: :meth:`Policy.code_modules`, :mod:`bench.plan.fingerprint`), so an
 edited policy function is recomputed; what is not code (a network's weights loaded from a file)
 is not in it: change ``version`` (any string) when that changes, or rerun with ``--force``. The string is checked when the grid
 is loaded (importable, callable or with ``predict``): a bad one is a one-line error, exit 2.

@@ -34,8 +34,16 @@ import numpy as np
 from bench import kernels
 from bench.errors import ConfigError
 from bench.types import ArraySpec, Reward, Transition, clip_kernel
-from learners.llr import (LLR, LLRSpec, Memory, Query, query_buffers, query_into, row_scratch,
-                          update_from)
+from learners.llr import (
+    LLR,
+    LLRSpec,
+    Memory,
+    Query,
+    query_buffers,
+    query_into,
+    row_scratch,
+    update_from,
+)
 from learners.llr.query import _query_row, _query_row_spare, _requery_row
 
 

@@ -452,3 +452,10 @@ def distance_bearing_row(x):  # pragma: no cover - jit
     dx = x[3] - x[0]
     dy = x[4] - x[1]
     return math.hypot(dx, dy), wrap_angle_kernel(math.atan2(dy, dx) - x[2])
+
+
+def no_goal_error() -> ContractError:
+    """No goal-grid point was drawn clear of the obstacles and the robot (unreachable for a
+    grid with at least two clear points)."""
+    return ContractError("plant unicycle: no free goal position found",
+                         "check goal_range and goal_min_distance")

@@ -1,12 +1,12 @@
 """The per-cell sections of a report, for any grid (``rewardlab report RESULTS --grid NAME``).
 
 Built from the results folder only. Per cell: the learning curve (mean return per trial over
-experiments, 95 % percentile bootstrap band of the mean from :func:`bench.stats.bootstrap_ci`),
+experiments, 95 % percentile bootstrap band of the mean from :func:`bench.claims.stats.bootstrap_ci`),
 the final trial's responses (every experiment's states and actions against time, the median
 experiment bold, the reward's target dashed), the reward components (each additive part summed
 over a trial, mean over experiments) and the plant's events per trial, a final-trial table
 (return, events) and, where it applies, the step-response table
-(:func:`bench.metrics.step_response_metrics` and :func:`bench.metrics.steady_state_error` on the
+(:func:`bench.claims.metrics.step_response_metrics` and :func:`bench.claims.metrics.steady_state_error` on the
 final trial), plus each cell's provenance.
 
 Memory: a cell is read per seed and per column (``pyarrow.parquet``), keeping the trial records,
@@ -30,9 +30,10 @@ import numpy as np
 from matplotlib.collections import LineCollection
 from matplotlib.ticker import MaxNLocator
 
-from bench import metrics, stats, store
+from bench.claims import metrics, stats
 from bench.errors import ResultsError
-from bench.seeding import Role, generator
+from bench.plan.seeding import Role, generator
+from bench.store import results as store
 from reports.plotting import plt, save
 
 N_RESAMPLES = 2000  # per trial of a learning curve: a band for the eye, not a claim

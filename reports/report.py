@@ -29,17 +29,16 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-from bench import atomic, catalog, store
+# ---------------------------------------------------------------- claims
+# The only part of the report that uses bench.claims.engine: it evaluates a paper's claims on a grid
+# and hands back what the report shows, already rendered.
+from bench.claims import engine as claims  # noqa: E402 - kept with the section that uses it
 from bench.errors import ResultsError
+from bench.plan import catalog
+from bench.store import atomic
+from bench.store import results as store
 from reports import cells as cell_sections
 from reports import sensitivity
-
-
-# ---------------------------------------------------------------- claims
-# The only part of the report that uses bench.claims: it evaluates a paper's claims on a grid
-# and hands back what the report shows, already rendered.
-
-from bench import claims  # noqa: E402 - kept with the section that uses it
 
 
 @dataclasses.dataclass
@@ -281,7 +280,7 @@ def _provenance(results: Path, grid: str, summaries: list[Any]) -> dict[str, Any
 
 def _run_command(results: Path, grid: str, prov: dict[str, Any]) -> str:
     """``rewardlab run`` of the stored grid file, with the overrides the stored cells show."""
-    from bench.grid import Grid
+    from bench.plan.grid import Grid
     source = prov["grid_source"]
     builtin = catalog.grids().get(grid)
     if source is not None and builtin is not None and builtin.read_text() == source:
@@ -340,7 +339,7 @@ def _tables(cell: Any) -> list[tuple[str, list[tuple[str, str]]]]:
         rows = cell_sections.step_response_rows(cell)
         ok = int((~cell.diverged).sum())
         out.append(("step response of the final trial (first state column; "
-                    "bench.metrics.step_response_metrics): mean [95 % CI]",
+                    "bench.claims.metrics.step_response_metrics): mean [95 % CI]",
                     [(f"{label} [{unit}]", cell_sections.fmt(*rows[k], of=ok))
                      for k, label, unit in cell_sections.STEP_COLUMNS]))
     return out

@@ -1,6 +1,6 @@
 """The sensitivity section of a report: how every claim of a paper moves when one learner
 parameter is changed at a time (grid ``<paper grid>-sensitivity``: a paper's study
-``bench/papers/<paper>/sensitivity/grid.toml``, :mod:`bench.catalog`).
+``bench/papers/<paper>/sensitivity/grid.toml``, :mod:`bench.plan.catalog`).
 
 Such a grid has the paper grid's axes plus a ``variant`` axis whose values each set one
 parameter (``{}`` is the paper grid's own setting, the baseline). For every variant the paper's
@@ -32,9 +32,8 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
 
-from bench import claims  # noqa: E402
+from bench.claims import engine as claims  # noqa: E402
 from bench.errors import ResultsError  # noqa: E402
 
 SUFFIX = "-sensitivity"

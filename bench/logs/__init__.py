@@ -23,7 +23,18 @@ from bench.logs.files import (
     pause_point,
     runs,
 )
-from bench.logs.grid_logs import GridLogs, check_mcap, complete, write_files
+
+_ORCHESTRATOR = ("GridLogs", "check_mcap", "complete", "write_files")
+
+
+def __getattr__(name: str):
+    # The orchestrator brings the store's readers and the runner: the executor imports this
+    # package before its workers start and must not load the job code then
+    # (tests/harness/test_import_order.py).
+    if name in _ORCHESTRATOR:
+        from bench.logs import grid_logs
+        return getattr(grid_logs, name)
+    raise AttributeError(f"module 'bench.logs' has no attribute {name!r}")
 
 __all__ = ["COMPANIONS", "FORMATS", "MODES", "NAME_RE", "PAUSE_ENV", "GridLogs", "JobContext",
            "Options", "check_mcap", "companion", "complete", "file_name", "log_dir",

@@ -10,10 +10,10 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from bench import store
 from bench.config import canonical_json
 from bench.errors import RewardlabError
-from bench.grid import ResolvedCell
+from bench.plan.grid import ResolvedCell
+from bench.store.records import cell_record
 
 MODES = ("all", "final", "none")
 FORMATS = ("rrd", "mcap")
@@ -59,7 +59,7 @@ class JobContext:
            versions: dict[str, str]) -> JobContext:
         """The context of the seeds ``first`` … ``last`` of ``cell``."""
         return cls(grid=cell.grid, key=cell.key, label=cell.label,
-                   cell_json=canonical_json(store.cell_record(cell)), first=first, last=last,
+                   cell_json=canonical_json(cell_record(cell)), first=first, last=last,
                    mode=mode, versions=versions)
 
 

@@ -35,7 +35,7 @@ from bench.logs.files import JobContext
 from bench.logs.protobuf import check, pose_in_frame, schema, transforms_about_y, z_rotation
 from bench.logs.records import Batch, ChannelSpec, logged_trials
 from bench.logs.scenes import ArenaView, LinkView
-from bench.runner import Trajectories
+from bench.run.runner import Trajectories
 
 # The SDK's message classes are imported where a SceneUpdate is made (see bench.logs.protobuf).
 

@@ -7,9 +7,9 @@ Parquet files.
     OUT/<grid>/<key>/logs/seeds-000000-000024.mcap   MCAP, JSON messages, see bench.logs.mcap_log
 
 Both are written by the parent process from the job's arrays right after its Parquet files
-(``bench.executor.run_grid``), like them: to a temporary name, checked with a real reader
+(``bench.run.executor.run_grid``), like them: to a temporary name, checked with a real reader
 (``rerun.chunk.RrdReader`` for a recording, the ``mcap`` reader's summary and footer for MCAP),
-then renamed (``bench.atomic``): a kill leaves either no file or a complete one, plus at most a
+then renamed (``bench.store.atomic``): a kill leaves either no file or a complete one, plus at most a
 stray ``.*.tmp`` file that the next run deletes before it rewrites what that file should have
 held (see below). Recordings are written in a child process (:mod:`bench.logs.isolated`): a
 Rerun file writer that cannot finish (a full disk can leave its flush waiting forever) is
@@ -17,7 +17,7 @@ killed after a bound instead of hanging the run.
 
 Failures. A write the storage refuses (full disk, file-size limit, read-only folder: the
 errno, or for a recording what the child's Rerun reported and the free space) stops the run
-with one line, exit 2 (:class:`bench.atomic.StorageError`): the next write would fail the same
+with one line, exit 2 (:class:`bench.store.atomic.StorageError`): the next write would fail the same
 way. Any other failure (a writer that raises, dies or stalls) leaves the results intact, prints
 one warning line and becomes an error record of that log (``errors.json`` of the cell, with
 ``"log"``); the next run writes the missing file. Existing files are checked at the start of
@@ -75,9 +75,6 @@ from typing import Any
 
 from mcap.reader import make_reader
 
-from bench import atomic, meta, store
-from bench.atomic import StorageError
-from bench.grid import ResolvedCell
 from bench.logs.files import (
     COMPANIONS,
     FORMATS,
@@ -91,7 +88,11 @@ from bench.logs.files import (
     runs,
 )
 from bench.logs.isolated import RrdWriter, rrd_complete
-from bench.runner import Trajectories
+from bench.plan.grid import ResolvedCell
+from bench.run.runner import Trajectories
+from bench.store import atomic, meta
+from bench.store import results as store
+from bench.store.atomic import StorageError
 
 
 def _writer(fmt: str) -> Any:

@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from bench.logs import rerun_log
-from bench.pool import describe_exit, die_with_parent
+from bench.run.pool import describe_exit, die_with_parent
 
 STALL_S = float(os.environ.get("REWARDLAB_LOG_STALL_S", "30"))
 FAST_FAIL_S = 2.0        # no growth for this long while the storage is full: give up at once

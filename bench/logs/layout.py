@@ -14,7 +14,7 @@ from typing import Any
 from bench.logs.files import JobContext
 from bench.logs.foxglove import ARENA_FRAME, transforms_topic
 from bench.logs.scenes import ArenaView, LinkView
-from bench.runner import Trajectories
+from bench.run.runner import Trajectories
 
 SUFFIX = ".foxglove-layout.json"
 

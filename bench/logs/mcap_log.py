@@ -46,7 +46,6 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from bench import atomic
 from bench.logs import foxglove, layout, ros2bag, scenes
 from bench.logs.files import JobContext, companion, pause_point
 from bench.logs.mcap_file import write_file
@@ -59,7 +58,8 @@ from bench.logs.records import (
     trial_blocks,
 )
 from bench.logs.scenes import ArenaView, LinkView
-from bench.runner import Trajectories
+from bench.run.runner import Trajectories
+from bench.store import atomic
 
 STEP_SCHEMA = "rewardlab.Step"
 TRIAL_SCHEMA = "rewardlab.Trial"

@@ -2,7 +2,7 @@
 file (``FrameTransforms``, ``PoseInFrame``) as one Arrow array each.
 
 Building an SDK message object and calling its ``encode()`` costs a Python call per message,
-more than the run that made the rows (``python -m bench.perf_logs`` measures both). So the
+more than the run that made the rows (``python -m bench.perf.logs`` measures both). So the
 protobuf wire format is written here with NumPy and Arrow: tags, varints, fixed64 doubles,
 length-delimited sub-messages, fields equal to their default left out as proto3 encoders do;
 :func:`check` compares the bytes with the SDK's own ``encode()`` on sample rows once per process

@@ -16,7 +16,7 @@ from mcap_ros2 import __version__ as MCAP_ROS2_VERSION
 from bench.logs import nav
 from bench.logs.files import JobContext
 from bench.logs.scenes import ArenaView
-from bench.runner import Trajectories
+from bench.run.runner import Trajectories
 
 BLOCK_MESSAGES = 40_000      # messages built at once: bounds the memory (and page faults)
 

@@ -47,7 +47,7 @@ import pyarrow as pa
 from bench.logs import nav, scenes
 from bench.logs.files import JobContext, pause_point
 from bench.logs.scenes import ArenaView, LinkView
-from bench.runner import Trajectories
+from bench.run.runner import Trajectories
 
 # rerun-sdk is imported where a recording or blueprint is made, not here: every CLI command
 # imports the log writers, and the SDK's import would slow the start of those that write no

@@ -49,7 +49,7 @@ from bench.logs.records import (
     trial_blocks,
 )
 from bench.logs.scenes import ArenaView
-from bench.runner import Trajectories
+from bench.run.runner import Trajectories
 
 SUFFIX = ".ros2.mcap"
 TWIST_TYPE = "geometry_msgs/msg/Twist"

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from bench import config as cfg
-from bench import registry
+from bench.plan import registry
 from bench.types import ArenaScene, LinkScene, Scene
 
 

@@ -23,7 +23,7 @@ from bench.errors import ResultsError
 from bench.logs import rerun_log, scenes
 from bench.logs.files import NAME_RE, log_dir
 from bench.logs.scenes import ArenaView, LinkView
-from bench.store import read_cell
+from bench.store.results import read_cell
 
 
 def cell_folders(path: Path) -> list[Path]:

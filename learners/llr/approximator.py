@@ -8,8 +8,15 @@ from typing import Literal
 
 import numpy as np
 
-from learners.llr.index import (_GRID_U, _GRID_V, _IX_BUILD, _IX_OFF, _MAX_RING, index_size,
-                                indexable)
+from learners.llr.index import (
+    _GRID_U,
+    _GRID_V,
+    _IX_BUILD,
+    _IX_OFF,
+    _MAX_RING,
+    index_size,
+    indexable,
+)
 from learners.llr.memory import Memory
 from learners.llr.query import _query_batch
 from learners.llr.scratch import _batch_scratch, _iscratch_size, _scratch_size

@@ -8,7 +8,6 @@ import numpy as np
 from bench import kernels
 from learners.llr.index import _index_insert
 
-
 _ARGMIN_BLOCK = 64
 _INT64_MAX = np.int64(0x7FFFFFFFFFFFFFFF)
 

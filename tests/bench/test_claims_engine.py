@@ -11,12 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench import claims, verdicts
-from bench.claimkinds import CORE
-from bench.paper import ExperimentMetric, Paper, Values
-from bench.papers.engel2014.paper import ArmCell
-from bench.papers.shaping.paper import NavCell
-from bench.verdicts import (
+from bench.claims import engine as claims
+from bench.claims import verdicts
+from bench.claims.kinds import CORE
+from bench.claims.paper import ExperimentMetric, Paper, Values
+from bench.claims.verdicts import (
     DEVIATES,
     INCONCLUSIVE,
     REPRODUCES,
@@ -25,6 +24,8 @@ from bench.verdicts import (
     Part,
     tolerance_band,
 )
+from bench.papers.engel2014.paper import ArmCell
+from bench.papers.shaping.paper import NavCell
 
 TARGET, START = math.pi / 2, math.pi
 S, DT = 100, 0.02

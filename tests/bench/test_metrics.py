@@ -1,5 +1,5 @@
 """Metrics of Engel et al. (bench/papers/engel2014/metrics.py) and the generic step-response
-metrics (bench/metrics.py): hand-computed cases, the step_info cross-check, properties."""
+metrics (bench/claims/metrics.py): hand-computed cases, the step_info cross-check, properties."""
 
 import math
 
@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from bench.metrics import (
+from bench.claims.metrics import (
     MetricError,
     normalised_response,
     steady_state_error,

@@ -10,10 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from bench.metrics import MetricError
-from bench.papers.engel2014.metrics import learning_settling_time, normalise_curve
-from bench.seeding import Role, generator
-from bench.stats import (
+from bench.claims.metrics import MetricError
+from bench.claims.stats import (
     bootstrap_ci,
     curve_statistic_ci,
     iqm,
@@ -22,6 +20,8 @@ from bench.stats import (
     std_ci,
     std_difference_ci,
 )
+from bench.papers.engel2014.metrics import learning_settling_time, normalise_curve
+from bench.plan.seeding import Role, generator
 
 
 def stats_rng(seed=0):

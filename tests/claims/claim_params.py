@@ -12,8 +12,8 @@ import os
 
 import pytest
 
-from bench import claims
-from bench.verdicts import REPRODUCES
+from bench.claims import engine as claims
+from bench.claims.verdicts import REPRODUCES
 
 
 def claim_params(paper: str) -> list:

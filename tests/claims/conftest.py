@@ -12,9 +12,9 @@ from pathlib import Path
 
 import pytest
 
-from bench import claims
-from bench.executor import run_grid
-from bench.grid import Grid
+from bench.claims import engine as claims
+from bench.plan.grid import Grid
+from bench.run.executor import run_grid
 
 _checks: dict[str, claims.Check] = {}
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from claim_params import check_claim, claim_params
 
-from bench import claims
-from bench.metrics import MetricError
+from bench.claims import engine as claims
+from bench.claims.metrics import MetricError
 from bench.papers.shaping import metrics as nav_metrics
 
 PAPER = "shaping"

@@ -13,9 +13,9 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
-from bench.lock import LOCK_NAME
 from bench.logs import check_mcap
 from bench.logs.isolated import check_rrd, rrd_complete
+from bench.store.lock import LOCK_NAME
 
 
 def one_line_error(res: subprocess.CompletedProcess, *fragments: str) -> str:

@@ -14,7 +14,7 @@ from faults_helpers import assert_complete, data_files, no_traceback, one_line_e
 
 RUN = ("--workers", "1", "--progress", "none")
 HOLD = """import sys, time
-from bench.lock import locked
+from bench.store.lock import locked
 with locked(sys.argv[1], command="test holder"):
     print("held", flush=True)
     time.sleep(float(sys.argv[2]))

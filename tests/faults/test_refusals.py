@@ -43,7 +43,7 @@ def fault_plugins(monkeypatch):
     """The fault plugins known in this process too (the in-process cases)."""
     import faultplugins
 
-    from bench import registry
+    from bench.plan import registry
     for group, eps in faultplugins.ENTRY_POINTS.items():
         kind = {v: k for k, v in registry.KINDS.items()}[group]
         for name, target in eps.items():

@@ -12,10 +12,10 @@ import pytest
 from gymnasium.utils.env_checker import check_env, data_equivalence
 
 import bench.gymenv as gymenv
-from bench import store
 from bench.errors import ConfigError, GridError
-from bench.executor import run_grid
-from bench.grid import Grid
+from bench.plan.grid import Grid
+from bench.run.executor import run_grid
+from bench.store import results as store
 
 IDS = [f"rewardlab/{name}" for name in gymenv.envs()]
 # check_env's advice that these spaces trigger (the plant's own bounds, on purpose: the arm's

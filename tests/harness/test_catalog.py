@@ -1,11 +1,11 @@
-"""bench.catalog: the built-in grids by name and the papers of the rewardlab.papers group."""
+"""bench.plan.catalog: the built-in grids by name and the papers of the rewardlab.papers group."""
 
 from pathlib import Path
 
 import pytest
 
-from bench import catalog
-from bench.grid import Grid, find_grid
+from bench.plan import catalog
+from bench.plan.grid import Grid, find_grid
 
 BENCH = Path(__file__).parents[2] / "bench"
 

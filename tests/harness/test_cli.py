@@ -9,8 +9,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from bench import store
 from bench.cli import main
+from bench.store import results as store
 
 
 def rewardlab(*args, cwd=None):
@@ -206,7 +206,7 @@ def test_corrupt_cell_record_exits_2(tmp_path):
 # has the process-level cases: killed workers, full disks, concurrent runs)
 
 def test_second_writer_of_a_grid_folder_exits_2_naming_the_holder(tmp_path, capsys):
-    from bench import lock
+    from bench.store import lock
     out = tmp_path / "out"
     with lock.locked(out / "smoke", command="the holder"):
         code = main(["run", "smoke", "--out", str(out), "--experiments", "1", "--trials", "1",
@@ -220,7 +220,7 @@ def test_second_writer_of_a_grid_folder_exits_2_naming_the_holder(tmp_path, caps
 
 def test_complete_grid_takes_no_lock_and_rewrites_nothing(smoke_run, monkeypatch):
     out, _ = smoke_run
-    from bench import lock
+    from bench.store import lock
 
     def forbidden(*args, **kwargs):
         raise AssertionError("a complete grid must not need the lock")

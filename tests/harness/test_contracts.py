@@ -6,8 +6,9 @@ import pytest
 import plants
 import reports
 import rewards
-from bench import checks, registry
+from bench import checks
 from bench.errors import ContractError
+from bench.plan import registry
 
 PLUGINS = [(kind, name) for kind in registry.KINDS for name in registry.available(kind)]
 

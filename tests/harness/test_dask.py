@@ -8,8 +8,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from bench.executor import run_grid
-from bench.grid import Grid
+from bench.plan.grid import Grid
+from bench.run.executor import run_grid
 
 distributed = pytest.importorskip("distributed")
 
@@ -68,8 +68,8 @@ def test_a_server_that_is_not_a_scheduler_is_refused_quickly():
     import http.server
     import time
 
-    from bench.dask_executor import check_scheduler
     from bench.errors import RewardlabError
+    from bench.run.dask_executor import check_scheduler
     server = http.server.ThreadingHTTPServer(("127.0.0.1", 0),
                                              http.server.SimpleHTTPRequestHandler)
     threading.Thread(target=server.serve_forever, daemon=True).start()

@@ -10,7 +10,6 @@ then the edited copy with ``REWARDLAB_FUSED=0`` (the Python loop) gives the same
 from __future__ import annotations
 
 import pytest
-
 from edit_in_place import ARM_REWARD, check, grid, originals
 
 EDITS = {

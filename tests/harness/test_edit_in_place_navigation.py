@@ -5,7 +5,6 @@ both paths run the edited code (see ``test_edit_in_place_arm``)."""
 from __future__ import annotations
 
 import pytest
-
 from edit_in_place import check, grid, originals
 
 EDITS = {

@@ -14,9 +14,11 @@ import warnings
 import numpy as np
 import pytest
 
-from bench import kernels, registry, runner
+from bench import kernels
 from bench.errors import ContractError
-from bench.grid import Grid, resolve_all
+from bench.plan import registry
+from bench.plan.grid import Grid, resolve_all
+from bench.run import runner
 from learners.mlac import Mlac
 from plants.arm import Arm
 from rewards.arm import Quadratic
@@ -213,7 +215,7 @@ def test_a_composed_loop_names_its_kernels_and_their_sources():
     """The compiled trial loop of a cell is composed from the cell's kernels: other kernels
     (another reward's row) give another function, and its cached name carries the digest of
     the kernels' modules."""
-    from bench import compiled
+    from bench.run import compiled
     from rewards import arm as rewards_arm
     from rewards import navigation
     a = kernels.compose(compiled._copy_observation)

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bench.errors import ConfigError, GridError, PluginError, RewardlabError
-from bench.grid import Grid, resolve_all
+from bench.plan.grid import Grid, resolve_all
 
 BASE = """
 name = "t"
@@ -74,7 +74,7 @@ def test_key_changes_with_parameters_and_schedule_not_with_experiments():
 
 
 def test_key_stable_across_processes_and_hash_seeds():
-    code = ("from bench.grid import Grid, resolve_all; "
+    code = ("from bench.plan.grid import Grid, resolve_all; "
             "print(resolve_all(Grid.load('engel2014'))[1].key)")
     keys = set()
     for seed in ("1", "2"):

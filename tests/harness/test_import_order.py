@@ -1,6 +1,6 @@
 """The imports kept inside functions keep their reason: ``rewardlab --help`` loads no numerical
 library (``bench/cli.py``), and the executor loads none of the job code before it has started
-its workers (``bench/executor.py``), nor the optional Dask extra."""
+its workers (``bench/run/executor.py``), nor the optional Dask extra."""
 
 import subprocess
 import sys
@@ -19,11 +19,11 @@ def loaded_after(module: str, names: tuple[str, ...]) -> list[str]:
 
 
 @pytest.mark.parametrize("module, absent", [
-    ("bench.cli", ("numpy", "numba", "pyarrow", "pandas", "matplotlib", "bench.registry",
-                   "bench.grid", "bench.executor")),
-    ("bench.executor", ("numba", "pyarrow", "pandas", "bench.store", "bench.runner",
-                        "bench.worker", "bench.dask_executor", "distributed")),
-    ("bench.dask_executor", ("distributed",)),
+    ("bench.cli", ("numpy", "numba", "pyarrow", "pandas", "matplotlib", "bench.plan.registry",
+                   "bench.plan.grid", "bench.run.executor")),
+    ("bench.run.executor", ("numba", "pyarrow", "pandas", "bench.store.results", "bench.run.runner",
+                        "bench.run.worker", "bench.run.dask_executor", "distributed")),
+    ("bench.run.dask_executor", ("distributed",)),
 ])
 def test_lazy_imports_stay_out_of_the_light_modules(module, absent):
     assert loaded_after(module, absent) == []
@@ -32,5 +32,5 @@ def test_lazy_imports_stay_out_of_the_light_modules(module, absent):
 def test_the_worker_module_brings_the_job_code():
     # the counterpart: what the executor leaves out, the worker start (executor._init_worker)
     # imports, so that the first job does not pay for it
-    assert loaded_after("bench.worker", ("bench.runner", "bench.store")) == ["bench.runner",
-                                                                           "bench.store"]
+    assert loaded_after("bench.run.worker", ("bench.run.runner", "bench.store.results")) == ["bench.run.runner",
+                                                                           "bench.store.results"]

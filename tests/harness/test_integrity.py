@@ -9,8 +9,9 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 
-from bench import fingerprint, store
 from bench.cli import main
+from bench.plan import fingerprint
+from bench.store import results as store
 
 ROOT = Path(__file__).parents[2]
 

@@ -9,10 +9,10 @@ import os
 
 import pytest
 
-from bench import pool
 from bench.errors import RewardlabError
-from bench.executor import run_grid
-from bench.grid import Grid
+from bench.plan.grid import Grid
+from bench.run import pool
+from bench.run.executor import run_grid
 
 GRID = """
 name = "ps"

@@ -1,8 +1,8 @@
 import pytest
 
 import bench
-from bench import registry
 from bench.errors import PluginError
+from bench.plan import registry
 
 
 def test_unknown_plugin_did_you_mean_and_list():
@@ -26,7 +26,7 @@ def test_load_returns_the_entry_point_target():
 def test_import_bench_loads_no_plugin():
     import subprocess
     import sys
-    code = ("import sys, bench, bench.grid, bench.registry, bench.runner; "
+    code = ("import sys, bench, bench.plan.grid, bench.plan.registry, bench.run.runner; "
             "print(any(m.split('.')[0] in ('plants','rewards','learners') for m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"

@@ -5,11 +5,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bench import registry, runner, store
-from bench.executor import MIN_TAIL_JOB, plan, run_grid
-from bench.grid import Grid, resolve_all
-from bench.jobs import Job
-from bench.validate import PLAN_MAX_CHUNKS
+from bench.plan import registry
+from bench.plan.grid import Grid, resolve_all
+from bench.plan.validate import PLAN_MAX_CHUNKS
+from bench.run import runner
+from bench.run.executor import MIN_TAIL_JOB, plan, run_grid
+from bench.run.jobs import Job
+from bench.store import results as store
 from learners.uniform import UniformRandom
 from plants.arm import Arm
 from rewards.arm import Absolute

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bench.grid import Grid, resolve_all
-from bench.runner import run
+from bench.plan.grid import Grid, resolve_all
+from bench.run.runner import run
 
 
 def test_spread_final_reads_as_the_final_trial_and_keeps_the_per_trial_arrays():

@@ -8,10 +8,11 @@ from __future__ import annotations
 import errno
 import pathlib
 
-from bench import atomic, store
-from bench.grid import Grid, resolve_all
-from bench.jobs import Job
-from bench.worker import execute_job
+from bench.plan.grid import Grid, resolve_all
+from bench.run.jobs import Job
+from bench.run.worker import execute_job
+from bench.store import atomic
+from bench.store import results as store
 
 GRID = """
 name = "staging"

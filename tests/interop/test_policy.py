@@ -12,10 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench import checks, runner, store
+from bench import checks
 from bench.errors import ConfigError, ContractError
-from bench.executor import run_grid
-from bench.grid import Grid, resolve_all
+from bench.plan.grid import Grid, resolve_all
+from bench.run import runner
+from bench.run.executor import run_grid
+from bench.store import results as store
 from learners.policy import Policy, PolicyConfig, arm_pd
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -67,7 +69,7 @@ def test_an_sb3_style_predict_object_is_called_per_row(tmp_path):
     example_policies.model.calls.clear()
     grid = policy_grid(tmp_path, "example_policies:model", name="sb3", experiments=3,
                        trials=1)
-    # Jobs run in child processes (bench.pool), so count the calls of an in-process run.
+    # Jobs run in child processes (bench.run.pool), so count the calls of an in-process run.
     for cell in resolve_all(Grid.load(grid)):
         runner.run(cell, [0, 1, 2])
     calls = example_policies.model.calls
@@ -118,7 +120,7 @@ def test_a_bad_policy_string_is_one_line_exit_2_nothing_written(tmp_path, policy
 
 
 def test_version_is_part_of_the_cell_key(tmp_path):
-    from bench.grid import resolve_all
+    from bench.plan.grid import resolve_all
     a = resolve_all(Grid.load(policy_grid(tmp_path, "learners.policy:arm_pd", name="a")))
     b = resolve_all(Grid.load(policy_grid(tmp_path, "learners.policy:arm_pd", name="b",
                                           extra='\nversion = "2"')))

@@ -8,10 +8,14 @@ import pytest
 
 from bench import checks
 from bench.errors import ConfigError
-from bench.seeding import Role, generators
+from bench.plan.seeding import Role, generators
 from bench.types import ArraySpec, Transition
-from learners.differential_ac import (DifferentialAC, DifferentialConfig, DiscountedAC,
-                                      DiscountedConfig)
+from learners.differential_ac import (
+    DifferentialAC,
+    DifferentialConfig,
+    DiscountedAC,
+    DiscountedConfig,
+)
 from learners.tiles import TileCoder
 
 OBS = ArraySpec(names=("s",), units=("-",), low=(0.0,), high=(1.0,))
@@ -163,8 +167,8 @@ def test_learned_sigma_stays_within_its_bounds():
 
 def test_the_navigation_learner_learns_to_reach_goals_with_shaping():
     """A short end-to-end run on the unicycle through the runner."""
-    from bench.grid import Grid, resolve_all
-    from bench.runner import run
+    from bench.plan.grid import Grid, resolve_all
+    from bench.run.runner import run
     grid = Grid.parse('''
 name = "t"
 seed = 1

@@ -1,12 +1,12 @@
 """The compiled trial loop leaves the learner's memories as the Python loop does, so that a
-second call (``bench.throughput`` runs one trial per call) continues from them."""
+second call (``bench.perf.throughput`` runs one trial per call) continues from them."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from bench.throughput import build, compiled, run_compiled, run_trial
+from bench.perf.throughput import build, compiled, run_compiled, run_trial
 
 
 @pytest.mark.parametrize("name", ["sac", "mlac"])

@@ -12,13 +12,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bench.seeding import Role, generators
+from bench.plan.seeding import Role, generators
 from learners import llr as L
+from learners.differential_ac import DifferentialAC, DifferentialConfig
 from learners.llr.index import _INDEX_MIN_N, _IX_HEAD
 from learners.llr.query import _query_row, _query_row_spare, _requery_row
 from learners.llr.scratch import _new_scratch
 from learners.llr.update import _update_row
-from learners.differential_ac import DifferentialAC, DifferentialConfig
 from learners.sac import GaussianStream
 from plants.unicycle import Unicycle, UnicycleConfig
 

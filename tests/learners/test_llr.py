@@ -16,13 +16,19 @@ from hypothesis import strategies as st
 
 from bench.types import wrap_angle
 from learners import llr as L
+from learners.llr import LLR, LLRSpec
 from learners.llr.angles import _wrap
-from learners.llr.fit import (_fit_beta, _fit_beta_21, _fit_beta_any, _fit_row_21, _fit_row_any,
-                              _lstsq_rows)
+from learners.llr.fit import (
+    _fit_beta,
+    _fit_beta_21,
+    _fit_beta_any,
+    _fit_row_21,
+    _fit_row_any,
+    _lstsq_rows,
+)
 from learners.llr.scratch import _new_scratch
 from learners.llr.search import _select
 from learners.llr.update import _argmin, _argmin_scan
-from learners.llr import LLR, LLRSpec
 
 PI = math.pi
 

@@ -16,8 +16,18 @@ import pytest
 
 from learners import llr as L
 from learners.llr.angles import _wrap
-from learners.llr.index import (_GRID_U, _GRID_V, _INDEX_MIN_N, _IX_BUILD, _IX_HEAD, _IX_OFF,
-                                _IX_ON, _cell, index_size, indexable)
+from learners.llr.index import (
+    _GRID_U,
+    _GRID_V,
+    _INDEX_MIN_N,
+    _IX_BUILD,
+    _IX_HEAD,
+    _IX_OFF,
+    _IX_ON,
+    _cell,
+    index_size,
+    indexable,
+)
 
 K = 15
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from bench import config as bconfig
-from bench.seeding import Role, generators
+from bench.plan.seeding import Role, generators
 from bench.types import Learner, Transition
 from learners.mlac import Mlac, MlacConfig
 from learners.sac import GaussianStream, Sac, SacConfig

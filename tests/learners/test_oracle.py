@@ -27,8 +27,8 @@ import scipy.linalg
 from bench import checks
 from bench import config as bconfig
 from bench.errors import ConfigError, RewardlabError
-from bench.grid import Grid, resolve_all
 from bench.papers.engel2014 import oracle_study
+from bench.plan.grid import Grid, resolve_all
 from bench.types import ArraySpec, wrap_angle
 from learners import oracle_cache
 from learners.oracle import Oracle, OracleConfig
@@ -362,7 +362,7 @@ def test_refinement_never_scores_below_the_discrete_greedy_action():
 def test_the_oracle_grid_runs_greedily_through_the_runner(monkeypatch):
     """The built-in grid: 3 rewards, 1 greedy trial; the runner passes plant= and calls act
     with explore=False. The test overrides the resolution to a coarse one (seconds)."""
-    from bench import runner
+    from bench.run import runner
     grid = Grid.load("engel2014-oracle")
     assert (grid.trials, grid.steps, grid.greedy_final) == (1, 100, True)
     cells = resolve_all(grid)

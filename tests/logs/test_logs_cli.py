@@ -16,8 +16,8 @@ from logs_helpers import (
     rewardlab,
 )
 
-from bench import store
 from bench.logs import rerun_log
+from bench.store import results as store
 
 
 def test_log_final_keeps_the_final_trial_and_every_learning_curve(tmp_path):

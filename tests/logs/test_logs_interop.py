@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 from logs_helpers import log_files, parquet, read_rrd, rewardlab, seed_range
 
-from bench import cli, store
+from bench import cli
 from bench.logs import protobuf, ros2bag
+from bench.store import results as store
 
 T, S, DT_NS = 3, 50, 20_000_000
 NAV = """

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 from logs_helpers import parquet, read_rrd, rerun_cli, seed_range
 
-from bench import cli, store
+from bench import cli
 from bench.logs import JobContext, mcap_log, nav, rerun_log, scenes
+from bench.store import results as store
 
 GRID = """
 name = "navlog"

@@ -8,7 +8,7 @@ import shutil
 import pytest
 from logs_helpers import arm_mcap_messages, log_files, read_mcap, rerun_cli, rewardlab, seed_range
 
-from bench import store
+from bench.store import results as store
 
 
 def run(out, *args):

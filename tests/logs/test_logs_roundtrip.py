@@ -7,12 +7,19 @@ import json
 
 import numpy as np
 import pytest
-from logs_helpers import (blueprint_rows, log_files, parquet, read_mcap, read_rrd, rerun_cli,
-                          seed_range)
+from logs_helpers import (
+    blueprint_rows,
+    log_files,
+    parquet,
+    read_mcap,
+    read_rrd,
+    rerun_cli,
+    seed_range,
+)
 
-from bench import store
-from bench.executor import plan
 from bench.logs import rerun_log
+from bench.run.executor import plan
+from bench.store import results as store
 
 SMOKE = {"experiments": 4, "trials": 3, "steps": 50, "cells": 6, "dt_ns": 20_000_000}
 

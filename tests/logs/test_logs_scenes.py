@@ -9,9 +9,10 @@ import pytest
 from logs_helpers import log_files, read_rrd, seed_range
 from mcap.reader import make_reader
 
-from bench import registry, store
 from bench.config import canonical_json
 from bench.logs import JobContext, layout, mcap_log, rerun_log, scenes
+from bench.plan import registry
+from bench.store import results as store
 from bench.types import LinkScene
 from plants.arm import Arm
 

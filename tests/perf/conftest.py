@@ -4,7 +4,7 @@
 that many times as long (the query runs, then the call busy-waits for (factor − 1) times its
 CPU time, so CPU time, which the nightly's benchmarks measure, and wall time both grow).
 ``tests/perf/test_perfwatch.py`` sets it in the environment of a benchmark run to prove that
-``bench.perfwatch`` reports the regression. Without the variable nothing is changed.
+``bench.perf.watch`` reports the regression. Without the variable nothing is changed.
 """
 
 from __future__ import annotations

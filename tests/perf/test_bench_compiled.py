@@ -1,4 +1,4 @@
-"""Benchmarks of the compiled trial loops (``bench.compiled``), the path the runner takes for
+"""Benchmarks of the compiled trial loops (``bench.run.compiled``), the path the runner takes for
 engel2014 (MLAC on the arm) and shaping (the tile-coded actor-critics on the unicycle).
 
 Run with ``pytest tests/perf --benchmark-enable``; ``python -m bench.perf`` prints the same
@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bench import runner
-from bench.grid import Grid, resolve_all
-from bench.throughput import compiled, run_compiled
+from bench.perf.throughput import compiled, run_compiled
+from bench.plan.grid import Grid, resolve_all
+from bench.run import runner
 
 B = 4
 

@@ -2,8 +2,9 @@
 
 import numpy as np
 
-from bench import registry, runner
-from bench.grid import Grid, resolve_all
+from bench.plan import registry
+from bench.plan.grid import Grid, resolve_all
+from bench.run import runner
 
 
 def test_bench_arm_step_batch_50(benchmark):

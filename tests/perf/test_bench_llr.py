@@ -14,8 +14,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bench.throughput import build
-from bench.seeding import Role, generators
+from bench.perf.throughput import build
+from bench.plan.seeding import Role, generators
 from bench.types import Transition, wrap_angle
 from learners.llr import LLR, LLRSpec
 

@@ -1,4 +1,4 @@
-"""The nightly's performance check (``bench.perfwatch``) catches a 2× slower LLR query.
+"""The nightly's performance check (``bench.perf.watch``) catches a 2× slower LLR query.
 
 Three benchmark runs of the LLR query benchmark into one storage, as three nights: the
 first saves a baseline (nothing to compare), an unchanged rerun compares clean, and a rerun
@@ -14,7 +14,7 @@ import os
 
 import pytest
 
-from bench import perfwatch
+from bench.perf import watch as perfwatch
 
 SELECT = "test_bench_llr_query_b50_n2000_k25"
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from bench import registry
+from bench.plan import registry
 from bench.types import wrap_angle
 
 

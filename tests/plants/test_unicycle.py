@@ -5,9 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from bench import checks, registry
+from bench import checks
 from bench.errors import ConfigError, ContractError
-from bench.seeding import Role, generators
+from bench.plan import registry
+from bench.plan.seeding import Role, generators
 from plants.unicycle import STAGE2_OBSTACLES, Unicycle, UnicycleConfig
 
 

@@ -1,5 +1,5 @@
 """``rewardlab report RESULTS [--grid NAME]`` on grids that are no paper's: smoke, a
-navigation grid; the per-cell numbers against bench.stats / bench.metrics, the grid choice and
+navigation grid; the per-cell numbers against bench.claims.stats / bench.claims.metrics, the grid choice and
 the printed reproduce command."""
 
 from __future__ import annotations
@@ -9,10 +9,11 @@ import shlex
 import numpy as np
 import pytest
 
-from bench import metrics, store
+from bench.claims import metrics
 from bench.cli import main
-from bench.executor import run_grid
-from bench.grid import Grid
+from bench.plan.grid import Grid
+from bench.run.executor import run_grid
+from bench.store import results as store
 from reports import cells as cell_sections
 from reports import report
 

@@ -6,10 +6,10 @@ from pathlib import Path
 
 import pytest
 
-from bench import claims
+from bench.claims import engine as claims
 from bench.cli import main
-from bench.executor import run_grid
-from bench.grid import Grid
+from bench.plan.grid import Grid
+from bench.run.executor import run_grid
 from reports import report
 
 # Named "shaping" so the paper's claims apply; no robotis cell, so some claims cannot be
@@ -95,7 +95,7 @@ def test_evaluated_claims_equal_the_claims_engine(results, tmp_path):
 
 def test_navigation_figures_read_only_what_they_need(results, tmp_path, monkeypatch):
     # No figure loads whole trajectories (the full grid stores ~1.3 GB of states).
-    from bench import store
+    from bench.store import results as store
 
     def forbidden(*args, **kwargs):
         raise AssertionError("load_trajectories called")

@@ -6,10 +6,10 @@ from pathlib import Path
 
 import pytest
 
-from bench import claims
+from bench.claims import engine as claims
 from bench.cli import main
-from bench.executor import run_grid
-from bench.grid import Grid
+from bench.plan.grid import Grid
+from bench.run.executor import run_grid
 
 ENGEL = (Path(__file__).parents[2] / "bench" / "papers" / "engel2014" / "grid.toml").read_text()
 

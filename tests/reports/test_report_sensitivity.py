@@ -10,9 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench import metrics, store
-from bench.grid import Grid
-from bench.executor import run_grid
+from bench.claims import metrics
+from bench.plan.grid import Grid
+from bench.run.executor import run_grid
+from bench.store import results as store
 from reports import report, sensitivity
 
 GRID = Path(__file__).parents[2] / "bench" / "papers" / "engel2014" / "sensitivity" / "grid.toml"

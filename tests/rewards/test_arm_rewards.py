@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from bench import registry
+from bench.plan import registry
 
 
 def make(name, **params):

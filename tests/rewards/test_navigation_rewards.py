@@ -7,9 +7,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bench import checks, registry
+from bench import checks
 from bench.errors import ConfigError, ContractError
-from bench.seeding import Role, generators
+from bench.plan import registry
+from bench.plan.seeding import Role, generators
 from plants.unicycle import Unicycle, UnicycleConfig
 from rewards.navigation import Robotis, RobotisConfig, Shaped, ShapedConfig, Sparse
 

@@ -1,6 +1,6 @@
 """Our versions of the arm paper's figures (Engel et al., Figs. 3-8), from stored results only.
 
-Each function takes loaded trajectories (``bench.store.load_trajectories``) and a path, draws
+Each function takes loaded trajectories (``bench.store.results.load_trajectories``) and a path, draws
 one PNG with matplotlib (Agg: no display needed) and returns its caption.
 """
 
@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
-from bench import metrics as response
+from bench.claims import metrics as response
 from bench.papers.engel2014 import metrics
-from bench.runner import Trajectories
+from bench.run.runner import Trajectories
 from bench.types import wrap_angle
 from reports.plotting import plt
 from reports.plotting import save as _save

@@ -6,7 +6,7 @@ Shapes, batch axis first: E experiments, T trials, S steps a trial.
   settling time (A.3) and rise time (A.4, A.5).
 - Cumulative reward components, discounted and undiscounted: Eqs. (8) and (9).
 - The summary of Table 3's steady-state errors (the errors themselves, and the step-response
-  characteristics of the final greedy trial, are :mod:`bench.metrics`).
+  characteristics of the final greedy trial, are :mod:`bench.claims.metrics`).
 
 Metrics that average over experiments (:func:`learning_curve`, :func:`steady_state_summary`)
 take a ``valid`` mask ``(E,)`` (e.g. ``~diverged``) and raise :class:`MetricError` if a selected
@@ -19,8 +19,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from bench.metrics import MetricError, valid_rows
-
+from bench.claims.metrics import MetricError, valid_rows
 
 # --- returns and the learning curve ---------------------------------------------------------
 

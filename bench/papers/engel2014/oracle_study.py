@@ -30,14 +30,15 @@ from typing import Any
 
 import numpy as np
 
-from bench import catalog, runner, store
-from bench import metrics as response
+from bench.claims import metrics as response
 from bench.errors import RewardlabError
-from bench.grid import Grid, build_plugins, resolve
+from bench.plan import catalog
+from bench.plan.grid import Grid, build_plugins, resolve
+from bench.run import runner
+from bench.store import results as store
 from learners.oracle import OracleConfig
 from learners.oracle_cache import clear_memory_cache, no_disk_cache
 from learners.oracle_solver import _interp_rows, _solve
-
 
 DEFAULT_LEVELS = ("64x65x11", "128x129x21", "256x257x41", "512x513x81")
 """Grid levels NODESxNODESxACTIONS of the first table: nodes and actions double per level."""

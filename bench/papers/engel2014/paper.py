@@ -1,7 +1,7 @@
 """The arm paper's claims glue (Engel et al., ``001_04568ab9104054c1``): cells, metrics,
 readings and its own claim kind, for ``bench/papers/engel2014/claims.toml``.
 
-Metrics (the formulas are :mod:`bench.papers.engel2014.metrics` and :mod:`bench.metrics`):
+Metrics (the formulas are :mod:`bench.papers.engel2014.metrics` and :mod:`bench.claims.metrics`):
 
 - ``steady_state_error``: Table 3, per experiment, of the final greedy trial;
 - ``reach_time``: Fig. 8, the time the final greedy response first reaches 90 % of the way to
@@ -37,12 +37,12 @@ from typing import Any
 
 import numpy as np
 
-from bench import metrics as response
-from bench import store
-from bench.claimkinds import Context, Outcome, difference_part, short_name, std_difference_part
-from bench.paper import Cell, CurveMetric, ExperimentMetric, Reading, Values
+from bench.claims import metrics as response
+from bench.claims.kinds import Context, Outcome, difference_part, short_name, std_difference_part
+from bench.claims.paper import Cell, CurveMetric, ExperimentMetric, Reading, Values
+from bench.claims.verdicts import ABOVE_ZERO
 from bench.papers.engel2014 import metrics
-from bench.verdicts import ABOVE_ZERO
+from bench.store import results as store
 
 C_FINAL = 25
 """Appendix A: c = 25 trials."""

@@ -9,11 +9,12 @@ from typing import Any
 
 import numpy as np
 
-from bench import claims, store
-from bench import metrics as response
+from bench.claims import engine as claims
+from bench.claims import metrics as response
 from bench.errors import ResultsError
 from bench.papers.engel2014 import figures
-from bench.seeding import Role, generator
+from bench.plan.seeding import Role, generator
+from bench.store import results as store
 
 HEADING = "Claims (Tables 2 and 3 beside ours)"
 

@@ -16,11 +16,11 @@ from typing import Any
 import numpy as np
 import pyarrow.parquet as pq
 
-from bench import store
 from bench.errors import ResultsError
 from bench.papers.shaping import metrics as nav_metrics
 from bench.papers.shaping import paper as shaping
 from bench.papers.shaping.paper import NavCell
+from bench.store import results as store
 from plants.unicycle import STAGE2_OBSTACLES, UnicycleConfig
 from reports.plotting import plt, save
 

@@ -26,7 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from bench.metrics import MetricError
+from bench.claims.metrics import MetricError
 
 PER_STEPS = 1000.0
 """Rates are events per 1000 steps."""

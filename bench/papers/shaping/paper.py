@@ -26,12 +26,13 @@ from typing import Any
 
 import numpy as np
 
-from bench import stats, store
-from bench.claimkinds import Context, Outcome, difference_part, requires, short_name
+from bench.claims import stats
+from bench.claims.kinds import Context, Outcome, difference_part, requires, short_name
+from bench.claims.paper import Cell, CurveMetric, ExperimentMetric, Reading, Values
+from bench.claims.verdicts import BELOW_ZERO, Band, Part
 from bench.errors import ResultsError
-from bench.paper import Cell, CurveMetric, ExperimentMetric, Reading, Values
 from bench.papers.shaping import metrics
-from bench.verdicts import BELOW_ZERO, Band, Part
+from bench.store import results as store
 
 SHARE = 0.1
 """The final window: the last 10 % of training (N2, N3, the final goal rate)."""

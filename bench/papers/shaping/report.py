@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from bench.papers.shaping import figures
-from bench.seeding import Role, generator
+from bench.plan.seeding import Role, generator
 
 HEADING = "Claims (the thresholds are ours: the paper gives no numbers)"
 

@@ -10,7 +10,7 @@ trials, plant and reward included. One experiment-step is one row of one step. I
 how long a fresh process takes to load the compiled kernels (numba cache warm).
 
 ``--profile`` prints where the time of one cell of the grid a paper names for it goes
-(``PROFILE_GRID``, :mod:`bench.catalog`; docs/performance.md): per LLR
+(``PROFILE_GRID``, :mod:`bench.plan.catalog`; docs/performance.md): per LLR
 query and update, plant, reward, the compiled step and the Python loop's step, process start,
 imports, kernel loading, result writing and viewer logs.
 
@@ -34,9 +34,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench import atomic, profile
-from bench.grid import Grid, resolve_all
-from bench.throughput import build, fresh_load, measure, measure_compiled, run_trial
+from bench.perf import profile
+from bench.perf.throughput import build, fresh_load, measure, measure_compiled, run_trial
+from bench.plan.grid import Grid, resolve_all
+from bench.store import atomic
 
 
 def _tree_rss(pid: int) -> int:
@@ -94,7 +95,7 @@ def write_block(path: Path, text: str) -> None:
                          f"lines {BEGIN} and {END} where the profile goes")
     try:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                                text=True, cwd=Path(__file__).parent).stdout.strip()
+                                text=True, cwd=Path(__file__).parent.parent).stdout.strip()
     except OSError:
         commit = ""
     load = os.getloadavg()

@@ -158,7 +158,7 @@ def stale(folder: Path) -> list[Path]:
 
 def remove_stale(folder: Path) -> int:
     """Delete temporary files left by a killed run; returns how many. Only call it while
-    holding the folder's lock (:mod:`bench.lock`): another writer's temporary files look the
+    holding the folder's lock (:mod:`bench.store.lock`): another writer's temporary files look the
     same."""
     count = 0
     for p in stale(folder):

@@ -6,10 +6,10 @@ experiment, exactly as the runner does: a parameter that only a plugin's ``__ini
 judge (``q = [5.0]`` for a two-state plant) or a plugin that raises there is refused with the
 cell named (exit 2), instead of failing each of that cell's jobs after the results folder was
 written. (A plugin that crashes the interpreter in ``__init__`` would crash this process too;
-one that crashes while running is the job's error record, see :mod:`bench.pool`.)
+one that crashes while running is the job's error record, see :mod:`bench.run.pool`.)
 
 :func:`check_memory` estimates each job's peak memory from the arrays the runner allocates for
-its batch of B seeds (``bench.runner.run``: states (B, T, S+1, n), actions (B, T, S, m),
+its batch of B seeds (``bench.run.runner.run``: states (B, T, S+1, n), actions (B, T, S, m),
 rewards, one (B, T, S) array per reward component and per plant event, the per-trial records),
 twice (the worker's arrays and their pickled copy on the way to the parent), plus the learner's
 memory: its ``memory_bytes(batch)`` if it has one, otherwise the NumPy arrays that a learner of
@@ -32,8 +32,8 @@ from typing import Any
 import numpy as np
 
 from bench.errors import PluginError, RewardlabError
-from bench.grid import build_plugins
-from bench.seeding import Role, generators
+from bench.plan.grid import build_plugins
+from bench.plan.seeding import Role, generators
 
 MEMORY_ENV = "REWARDLAB_MEMORY_LIMIT"
 DEFAULT_FRACTION = 0.8
@@ -189,7 +189,7 @@ def learner_bytes(p: Probe, batch: int) -> int:
     return p.learner_bytes * batch
 
 
-# bench.executor.plan splits a cell's seeds into at most this many chunks; the early check
+# bench.run.executor.plan splits a cell's seeds into at most this many chunks; the early check
 # (before the seed lists are built, which alone takes minutes for 10**7 experiments) assumes
 # it, so that it refuses only what no plan could fit. If the planner may split finer, raise it.
 PLAN_MAX_CHUNKS = 8

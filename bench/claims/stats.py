@@ -3,9 +3,9 @@ scipy.stats.bootstrap: bootstrap CIs of the mean, IQM and std, paired difference
 statistics of the mean learning curve (Appendix A of ``001_04568ab9104054c1``).
 
 Every function takes the numpy Generator it draws from (the caller takes it from the seed tree,
-``bench.seeding.generator(base_seed, seed, Role.STATISTICS)``); there is no global RNG, so a
+``bench.plan.seeding.generator(base_seed, seed, Role.STATISTICS)``); there is no global RNG, so a
 given generator state gives the same interval. Values are per-experiment scalars (E,); they must
-be finite (drop diverged experiments first: :class:`bench.metrics.MetricError` otherwise).
+be finite (drop diverged experiments first: :class:`bench.claims.metrics.MetricError` otherwise).
 
 Experiments of two cells with the same seeds share their random numbers (initial states,
 exploration), so comparisons resample the pairs together (``paired``).
@@ -20,7 +20,7 @@ from typing import NamedTuple
 import numpy as np
 import scipy.stats
 
-from bench.metrics import MetricError, valid_rows
+from bench.claims.metrics import MetricError, valid_rows
 
 Statistic = Callable[..., np.ndarray]
 
@@ -157,7 +157,7 @@ def curve_statistic_ci(returns: np.ndarray, fn: Callable[[np.ndarray], float],
     which rules out BCa's jackknife and scipy's NaN handling. The ends are order statistics of
     the resamples (the lower end rounded down, the upper up: never an interpolation between
     two resamples, which would be meaningless for censored values). ``valid`` (E,) selects
-    experiments as in :func:`bench.metrics.valid_rows`.
+    experiments as in :func:`bench.claims.metrics.valid_rows`.
     """
     rows = valid_rows(returns, valid, "curve_statistic_ci")
     e = rows.shape[0]

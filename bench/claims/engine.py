@@ -1,7 +1,7 @@
 """Published claims against our results: ``claims.toml`` → three-way verdicts.
 
-A paper's folder (:mod:`bench.catalog`: the package registered in ``rewardlab.papers``) holds
-``grid.toml``, the paper module (:mod:`bench.paper`) and ``claims.toml``::
+A paper's folder (:mod:`bench.plan.catalog`: the package registered in ``rewardlab.papers``) holds
+``grid.toml``, the paper module (:mod:`bench.claims.paper`) and ``claims.toml``::
 
     paper = "mypaper"
     grid = "mypaper"              # the grid whose results the claims read
@@ -24,8 +24,8 @@ CIs (more of them inconclusive) and are recorded on their own, so that the suite
 claim that starts or stops reproducing, or drifts, at that budget.
 
 Each claim is evaluated under each base seed (:func:`evaluate`): its kind
-(:mod:`bench.claimkinds`, or the paper's own) gives parts with 95 % bootstrap CIs and bands, and
-:mod:`bench.verdicts` turns them into ``reproduces`` / ``deviates`` / ``inconclusive`` (with the
+(:mod:`bench.claims.kinds`, or the paper's own) gives parts with 95 % bootstrap CIs and bands, and
+:mod:`bench.claims.verdicts` turns them into ``reproduces`` / ``deviates`` / ``inconclusive`` (with the
 n that would decide it). Across seeds, a claim whose verdicts differ is ``seed-sensitive``.
 
 The recorded expectation of a claim is its verdict, and per seed its verdict, estimates and CIs,
@@ -50,12 +50,14 @@ from typing import Any
 import numpy as np
 import tomlkit
 
-from bench import atomic, catalog, meta, store
-from bench import paper as paper_mod
-from bench.claimkinds import CORE, Context, fmt
+from bench.claims import paper as paper_mod
+from bench.claims.kinds import CORE, Context, fmt
+from bench.claims.verdicts import INCONCLUSIVE, RECORDABLE, Part, across_seeds, combine
 from bench.errors import ResultsError, RewardlabError, did_you_mean
-from bench.seeding import Role, generator
-from bench.verdicts import INCONCLUSIVE, RECORDABLE, Part, across_seeds, combine
+from bench.plan import catalog
+from bench.plan.seeding import Role, generator
+from bench.store import atomic, meta
+from bench.store import results as store
 
 CLAIM_KEYS = ("id", "kind", "metric", "cells", "paper", "unit", "tolerance", "reason",
               "source", "statement", "comment", "recorded", "recorded_quick")
@@ -124,7 +126,7 @@ def claims_path(paper: str) -> Path:
 
 
 def papers() -> list[str]:
-    """The registered papers (:mod:`bench.catalog`) that have a claims file."""
+    """The registered papers (:mod:`bench.plan.catalog`) that have a claims file."""
     return [name for name, pkg in catalog.papers().items() if pkg.claims.is_file()]
 
 
@@ -206,11 +208,11 @@ def _recorded_values(rec: dict[str, Any], at: str, key: str) -> None:
         names = s.get("parts", [])
         if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
             raise ClaimsError(f"{at}: '{key}' parts must be a list of names", fix)
-        for field in ("estimate", "low", "high"):
-            values = s.get(field, [])
+        for column in ("estimate", "low", "high"):
+            values = s.get(column, [])
             if not isinstance(values, list) or len(values) > len(names) or not all(
                     _is_number(v) for v in values):
-                raise ClaimsError(f"{at}: '{key}' {field} must be a list of numbers, one per "
+                raise ClaimsError(f"{at}: '{key}' {column} must be a list of numbers, one per "
                                   f"part, got {values!r}", fix)
 
 
@@ -724,7 +726,7 @@ def for_grid(grid_name: str, tier: str = "full") -> list[ClaimsFile]:
 
 
 def runs_for(grid: Any, claims_files: list[ClaimsFile]) -> list[Any]:
-    """The runs of ``grid`` (a :class:`bench.grid.Grid`) that its claims need: each claims
+    """The runs of ``grid`` (a :class:`bench.plan.grid.Grid`) that its claims need: each claims
     file's base seeds (the grid's own first), each with at least the grid's and the claims
     files' number of experiments."""
     experiments = max([grid.experiments] + [cf.experiments or 0 for cf in claims_files])

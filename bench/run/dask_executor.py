@@ -19,8 +19,8 @@ from typing import Any
 from urllib.parse import urlparse
 
 from bench.errors import RewardlabError
-from bench.jobs import THREAD_VARS, JobOutcome, one_blas_thread
-from bench.worker import execute_job
+from bench.run.jobs import THREAD_VARS, JobOutcome, one_blas_thread
+from bench.run.worker import execute_job
 
 INSTALL_HINT = "install the extra: pip install 'rewardlab[dask]'"
 

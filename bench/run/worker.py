@@ -1,4 +1,4 @@
-"""What a worker runs: one job (:class:`bench.jobs.Job`) through the runner, its seed files
+"""What a worker runs: one job (:class:`bench.run.jobs.Job`) through the runner, its seed files
 encoded or staged, an exception turned into an error record. Both executors run this code."""
 
 from __future__ import annotations
@@ -9,9 +9,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from bench import atomic, registry, runner, store
-from bench.grid import ResolvedCell
-from bench.jobs import Job, JobOutcome
+from bench.plan import registry
+from bench.plan.grid import ResolvedCell
+from bench.run import runner
+from bench.run.jobs import Job, JobOutcome
+from bench.store import atomic
+from bench.store import results as store
 
 _progress_queue: Any = None
 

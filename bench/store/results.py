@@ -37,11 +37,12 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from bench import atomic
 from bench.config import canonical_json
 from bench.errors import ResultsError
-from bench.grid import KEY_LENGTH, ResolvedCell
-from bench.runner import Trajectories
+from bench.plan.grid import KEY_LENGTH, ResolvedCell
+from bench.run.runner import Trajectories
+from bench.store import atomic
+from bench.store.records import cell_record
 
 SEED_RE = re.compile(r"^seed-(\d{6})\.trials\.parquet$")
 MANIFEST = "manifest.json"
@@ -80,7 +81,7 @@ _KEY = re.compile(f"[0-9a-f]{{{KEY_LENGTH}}}")
 
 
 def is_cell_key(key: Any) -> bool:
-    """A cell key as :mod:`bench.grid` makes them (the folder name of a cell)."""
+    """A cell key as :mod:`bench.plan.grid` makes them (the folder name of a cell)."""
     return isinstance(key, str) and _KEY.fullmatch(key) is not None
 
 
@@ -93,12 +94,7 @@ def seed_paths(folder: Path, seed: int) -> tuple[Path, Path]:
     return Path(f"{base}.steps.parquet"), Path(f"{base}.trials.parquet")
 
 
-def cell_record(cell: ResolvedCell) -> dict[str, Any]:
-    return {"grid": cell.grid, "key": cell.key, "digest": cell.digest,
-            "axes": {k: v for k, v in cell.axes}, "document": cell.document}
-
-
-# files that `run` rewrites from the data when they are missing or corrupt (bench.repair)
+# files that `run` rewrites from the data when they are missing or corrupt (bench.store.repair)
 DERIVED = ("trajectory_info.json", "meta.json", "index.json")
 
 

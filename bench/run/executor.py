@@ -9,20 +9,20 @@ a batch depends on its seed alone, so the chunking and the number of workers nev
 number.
 
 Order of a run (:func:`run_grid`): everything is checked before anything is written (the grid,
-every cell's plugins built for one experiment, the memory of every job: :mod:`bench.validate`;
+every cell's plugins built for one experiment, the memory of every job: :mod:`bench.plan.validate`;
 the results already stored); if nothing is missing, stale or damaged, nothing is written at all
 (so a complete folder may be read-only) and no lock is taken. Otherwise the grid's results
-folder is locked (:mod:`bench.lock`), what is missing is computed again under the lock (another
-writer may have stored seeds meanwhile), derived files are repaired (:mod:`bench.repair`), and
-the jobs run in a pool of our own (:mod:`bench.pool`): every job in a worker process, also with
+folder is locked (:mod:`bench.store.lock`), what is missing is computed again under the lock (another
+writer may have stored seeds meanwhile), derived files are repaired (:mod:`bench.store.repair`), and
+the jobs run in a pool of our own (:mod:`bench.run.pool`): every job in a worker process, also with
 ``--workers 1``, so a worker that dies (``kill -9``, a plugin that segfaults or calls
 ``os._exit``) costs only its own job, which is retried on a fresh worker and then becomes an
 error record. (The price of ``--workers 1`` in a child process: one interpreter's start-up
 per run; in exchange a crashing plugin cannot take the run down with it.) A write that the
-storage refuses stops the run with one line (:class:`bench.atomic.StorageError`).
+storage refuses stops the run with one line (:class:`bench.store.atomic.StorageError`).
 
-The modules of the jobs themselves (:mod:`bench.store`, :mod:`bench.repair`,
-:mod:`bench.worker`, :mod:`bench.dask_executor`: numba and pyarrow behind them) are imported
+The modules of the jobs themselves (:mod:`bench.store.results`, :mod:`bench.store.repair`,
+:mod:`bench.run.worker`, :mod:`bench.run.dask_executor`: numba and pyarrow behind them) are imported
 where they are used (the lines marked "lazy"), after :func:`run_grid` has started the local
 pool's workers: imported at the top they would delay that start by their own import, which the
 workers' start-up otherwise overlaps.
@@ -41,11 +41,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from bench import atomic, lock, logs, meta, pool, registry, validate
+from bench import logs
 from bench.errors import RewardlabError
-from bench.grid import Grid, ResolvedCell, resolve_all
-from bench.jobs import THREAD_VARS, Job, JobOutcome
-from bench.progress import Progress
+from bench.plan import registry, validate
+from bench.plan.grid import Grid, ResolvedCell, resolve_all
+from bench.run import pool
+from bench.run.jobs import THREAD_VARS, Job, JobOutcome
+from bench.run.progress import Progress
+from bench.store import atomic, lock, meta
 
 # In seed-units: what a job costs whatever its size. The compiled trial loops (bench.kernels)
 # run rows one at a time, so a larger batch saves no per-step cost; what a job adds (building
@@ -53,7 +56,7 @@ from bench.progress import Progress
 # (docs/performance.md). Small jobs also keep the tail short: the last job's results are
 # written after every core is idle.
 JOB_OVERHEAD = 1.0
-# The smallest job of a plan's tail (bench.executor._split_tail), in seeds.
+# The smallest job of a plan's tail (bench.run.executor._split_tail), in seeds.
 MIN_TAIL_JOB = 2
 
 
@@ -149,7 +152,7 @@ def prepare(grid: Grid, out: Path, force: bool, cells: list[ResolvedCell] | None
             warn: bool = True) -> tuple[list[ResolvedCell], dict[int, list[int]], dict[str, int]]:
     """Resolve and check everything; raises before anything is written. ``warn``: print a
     line per damaged results file (the seed is recomputed)."""
-    from bench import store  # lazy: see the module docstring
+    from bench.store import results as store  # lazy: see the module docstring
     cells = resolve_all(grid) if cells is None else cells
     seeds = list(range(grid.experiments))
     missing: dict[int, list[int]] = {}
@@ -181,14 +184,14 @@ def run_grid(grid: Grid, out: Path, workers: int | None = None, force: bool = Fa
 
     ``log`` ('all', 'final', 'none'), ``rerun`` and ``mcap`` choose the viewer logs that are
     written beside the Parquet files of each job (see :mod:`bench.logs`). ``wait``: seconds to
-    wait for another writer of the same grid folder (then exit 2, :mod:`bench.lock`);
-    ``memory_limit``: bytes or a size such as ``'8GiB'`` (:mod:`bench.validate`)."""
+    wait for another writer of the same grid folder (then exit 2, :mod:`bench.store.lock`);
+    ``memory_limit``: bytes or a size such as ``'8GiB'`` (:mod:`bench.plan.validate`)."""
     out = Path(out)
     if executor not in ("local", "dask"):
         raise RewardlabError(f"unknown executor '{executor}'", "use local or dask")
     check_out(out)
     if executor == "dask":
-        from bench import dask_executor  # lazy: see the module docstring
+        from bench.run import dask_executor  # lazy: see the module docstring
         dask_executor.require_distributed()  # fail before anything is written
         if scheduler is not None:
             dask_executor.check_scheduler(scheduler)
@@ -207,7 +210,7 @@ def run_grid(grid: Grid, out: Path, workers: int | None = None, force: bool = Fa
 def _init_worker(queue: Any) -> None:
     """A local pool worker's start: its steps go to ``queue``; the job code is imported now,
     while the parent still resolves the grid."""
-    from bench import worker  # lazy: see the module docstring
+    from bench.run import worker  # lazy: see the module docstring
     worker.report_to(queue)
 
 
@@ -231,7 +234,7 @@ def _run_grid(grid: Grid, out: Path, workers: int, force: bool, progress: str,
     if not _needs_writing(grid, out, cells, missing, log_options):
         # complete and intact: write nothing (not even index.json), take no lock
         return RunSummary(grid=grid.name, out=out, cells=cells, skipped=skipped)
-    from bench import store  # lazy: see the module docstring
+    from bench.store import results as store  # lazy: see the module docstring
     gdir = store.grid_dir(out, grid.name)
     with lock.locked(gdir, wait=wait):
         # under the lock: seeds that another writer stored meanwhile are not computed again
@@ -243,7 +246,8 @@ def _run_grid(grid: Grid, out: Path, workers: int, force: bool, progress: str,
 def _needs_writing(grid: Grid, out: Path, cells: list[ResolvedCell],
                    missing: dict[int, list[int]], log_options: logs.Options) -> bool:
     """Whether a run would change anything in the results folder (reads only)."""
-    from bench import repair, store  # lazy: see the module docstring
+    from bench.store import repair
+    from bench.store import results as store  # lazy: see the module docstring
     if any(missing.values()):
         return True
     for path, text in store.index_files(out, grid.name, grid.source, cells).items():
@@ -266,7 +270,8 @@ def _needs_writing(grid: Grid, out: Path, cells: list[ResolvedCell],
 def _run_locked(grid: Grid, out: Path, cells: list[ResolvedCell], missing: dict[int, list[int]],
                 skipped: dict[str, int], workers: int, progress: str, log_options: logs.Options,
                 executor: str, scheduler: str | None, workers_ready: Any = None) -> RunSummary:
-    from bench import repair, store  # lazy: see the module docstring
+    from bench.store import repair
+    from bench.store import results as store  # lazy: see the module docstring
     summary = RunSummary(grid=grid.name, out=out, cells=cells, skipped=skipped)
     atomic.remove_stale(store.grid_dir(out, grid.name))
     provenance = meta.provenance()
@@ -317,7 +322,7 @@ def _run_locked(grid: Grid, out: Path, cells: list[ResolvedCell], missing: dict[
         if not jobs:
             pass
         elif executor == "dask":
-            from bench import dask_executor  # lazy: see the module docstring
+            from bench.run import dask_executor  # lazy: see the module docstring
             dask_executor.run_dask(cells, jobs, workers, scheduler, finish, bar.advance,
                                    keep=_kept(log_options))
         else:
@@ -351,10 +356,10 @@ def _kept(options: logs.Options) -> str:
 def _run_local(cells: list[ResolvedCell], jobs: list[Job], workers: int, bar: Progress,
                finish: Callable[[JobOutcome], None], keep: str = "all",
                folders: list[Path] | None = None, workers_ready: Any = None) -> int:
-    """Run ``jobs`` on a :class:`bench.pool.Pool` (``workers_ready``: one already started by
+    """Run ``jobs`` on a :class:`bench.run.pool.Pool` (``workers_ready``: one already started by
     ``_prestarted``); returns how many were retried. With ``folders`` (each cell's results
     folder) the workers stage the seed files there."""
-    from bench.worker import isolated_job  # lazy: see the module docstring
+    from bench.run.worker import isolated_job  # lazy: see the module docstring
     plugins = registry.in_process()
     calls = [(isolated_job, (cells[j.cell], j, plugins, keep,
                               str(folders[j.cell]) if folders else None)) for j in jobs]

@@ -18,10 +18,11 @@ from typing import Any
 
 import numpy as np
 
-from bench import compiled, kernels
+from bench import kernels
 from bench.errors import ContractError
-from bench.grid import ResolvedCell, build_plugins
-from bench.seeding import Role, generators
+from bench.plan.grid import ResolvedCell, build_plugins
+from bench.plan.seeding import Role, generators
+from bench.run import compiled
 from bench.types import Transition
 
 
@@ -137,7 +138,7 @@ def run(cell: ResolvedCell, seeds: Sequence[int],
     """Run ``cell`` for ``seeds`` (one batch) and return their trajectories.
 
     When the plant, reward and learner provide row kernels (``bench.kernels``) the rows run
-    through the compiled trial loop (``bench.compiled``), one row at a time, which calls the
+    through the compiled trial loop (``bench.run.compiled``), one row at a time, which calls the
     same kernels as the plugins' batched methods: the same results bit for bit.
     ``fused=False`` forces the Python loop (None: on unless ``REWARDLAB_FUSED=0``)."""
     classes, configs = build_plugins(cell.document)
@@ -282,7 +283,7 @@ def _run_compiled(found: tuple, cell: ResolvedCell, plant: Any, plant_rngs: list
                   rewards: np.ndarray, events: dict[str, np.ndarray],
                   diverged_trial: np.ndarray, progress: Callable[[int], None] | None
                   ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """The compiled loop (``bench.compiled``): the start states drawn as the Python loop draws
+    """The compiled loop (``bench.run.compiled``): the start states drawn as the Python loop draws
     them (one per trial, or one for a continuing schedule), then every row through every
     trial."""
     pk, rk, lk = found

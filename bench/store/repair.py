@@ -14,7 +14,7 @@ read-only); :func:`repair` rewrites them atomically:
   is lost).
 
 ``index.json`` and ``grid.toml`` are rewritten by every run that writes, and left alone when
-they already hold what it would write (:func:`bench.atomic.write_text_if_changed`).
+they already hold what it would write (:func:`bench.store.atomic.write_text_if_changed`).
 """
 
 from __future__ import annotations
@@ -26,9 +26,10 @@ from typing import Any
 
 import pyarrow.parquet as pq
 
-from bench import atomic, store
 from bench.config import canonical_json
-from bench.grid import build_plugins
+from bench.plan.grid import build_plugins
+from bench.store import atomic
+from bench.store import results as store
 
 INFO = "trajectory_info.json"
 META = "meta.json"

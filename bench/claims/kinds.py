@@ -1,9 +1,9 @@
 """Claim kinds: each a small function from a claim and its cells to the parts that decide it.
 
 A kind takes ``(claim, ctx)`` (:class:`Context`: the selected cells, the paper's metrics, the
-reading, the statistics stream) and returns an :class:`Outcome`: its :class:`bench.verdicts.Part`
+reading, the statistics stream) and returns an :class:`Outcome`: its :class:`bench.claims.verdicts.Part`
 list (statistic, 95 % CI, band), what the paper says, and a detail line. The verdict itself is
-:mod:`bench.verdicts`' (reproduces / deviates / inconclusive), the same for every kind.
+:mod:`bench.claims.verdicts`' (reproduces / deviates / inconclusive), the same for every kind.
 
 Kinds of the core (any paper can use them):
 
@@ -12,9 +12,9 @@ Kinds of the core (any paper can use them):
   (paired over the seeds the cells share: the CI of the difference lies below / above 0).
 - ``order``: ``metric`` increases along ``cells`` (each neighbouring difference above 0).
 
-A paper adds its own in its module's ``KINDS`` (:mod:`bench.paper`), built from the same helpers.
+A paper adds its own in its module's ``KINDS`` (:mod:`bench.claims.paper`), built from the same helpers.
 
-Statistics (:mod:`bench.stats`): per-experiment metrics by the BCa bootstrap of the mean (or of
+Statistics (:mod:`bench.claims.stats`): per-experiment metrics by the BCa bootstrap of the mean (or of
 the paired difference, or of the difference of standard deviations); curve metrics by the
 percentile bootstrap of a statistic of the mean curve, experiments resampled together across
 cells for paired comparisons. Diverged experiments are left out (and counted in the detail).
@@ -32,10 +32,10 @@ from typing import Any
 
 import numpy as np
 
-from bench import stats
+from bench.claims import stats
+from bench.claims.paper import Cell, CurveMetric, ExperimentMetric, Metric, Paper, Reading
+from bench.claims.verdicts import ABOVE_ZERO, BELOW_ZERO, Band, Part, tolerance_band
 from bench.errors import ResultsError
-from bench.paper import Cell, CurveMetric, ExperimentMetric, Metric, Paper, Reading
-from bench.verdicts import ABOVE_ZERO, BELOW_ZERO, Band, Part, tolerance_band
 
 
 @dataclass

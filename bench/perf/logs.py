@@ -1,4 +1,4 @@
-"""``python -m bench.perf_logs``: transforms/s of the Foxglove SDK's encoder and of the
+"""``python -m bench.perf.logs``: transforms/s of the Foxglove SDK's encoder and of the
 column-wise one that the MCAP writer uses (:mod:`bench.logs.protobuf`), on one job's shape of
 rows (25 experiments per time point, 20 000 rows)."""
 

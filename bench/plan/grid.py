@@ -39,9 +39,9 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from bench import catalog, fingerprint, registry
 from bench import config as cfg
 from bench.errors import GridError, RewardlabError, did_you_mean
+from bench.plan import catalog, fingerprint, registry
 
 SECTIONS = ("plant", "learner", "reward")
 TOP_KEYS = ("name", "description", "seed", "experiments", "trials", "steps", "discount",
@@ -55,7 +55,7 @@ def builtin_grids() -> list[str]:
 
 
 def find_grid(spec: str) -> Path:
-    """A grid file path, or the built-in grid of that name (:mod:`bench.catalog`)."""
+    """A grid file path, or the built-in grid of that name (:mod:`bench.plan.catalog`)."""
     path = Path(spec)
     if path.is_file():
         return path
@@ -362,7 +362,7 @@ def resolve(grid: Grid, cell: Cell) -> ResolvedCell:
 
     The key covers the configuration (plugin names, VERSIONs, every parameter, the schedule and
     base seed) and the code (``document["code"]``: fingerprints of each plugin's modules and of
-    the harness modules on the computation path, :mod:`bench.fingerprint`), so changing a
+    the harness modules on the computation path, :mod:`bench.plan.fingerprint`), so changing a
     formula without bumping VERSION recomputes the cells it affects, and restoring it finds the
     old results again."""
     document: dict[str, Any] = {}

@@ -23,9 +23,9 @@ from pathlib import Path
 import pyarrow.parquet as pq
 from mcap.reader import make_reader
 
-from bench import store
 from bench.config import canonical_json
 from bench.errors import ResultsError
+from bench.store import results as store
 
 
 @dataclass

@@ -1,4 +1,4 @@
-"""The measuring loops of ``python -m bench.perf`` and its profile (:mod:`bench.profile`).
+"""The measuring loops of ``python -m bench.perf`` and its profile (:mod:`bench.perf.profile`).
 
 The arm plant, the quadratic reward and a learner (MLAC, SAC) B experiments at a time, two
 ways: the plugins' batched Python loop (:func:`measure`) and the compiled trial loop
@@ -15,7 +15,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from bench.seeding import Role, generators
+from bench.plan.seeding import Role, generators
 from bench.types import Transition
 from plants.arm import Arm, ArmConfig
 from rewards.arm import Quadratic, SetPointConfig
@@ -87,7 +87,7 @@ def measure(name: str, batch: int, trials: int, steps: int = 100) -> dict[str, f
 
 def compiled(name: str, batch: int):
     """(plant, reward, learner, kernels): ``build`` and the three plugins' row kernels (the
-    compiled loop's, ``bench.compiled``)."""
+    compiled loop's, ``bench.run.compiled``)."""
     plant, reward, learner = build(name, batch)
     found = (plant.kernel(), reward.kernel(), learner.kernel())
     if any(k is None for k in found):
@@ -98,7 +98,7 @@ def compiled(name: str, batch: int):
 def run_compiled(plant, found, batch: int, trials: int, steps: int) -> dict[str, np.ndarray]:
     """``trials`` exploring trials of the arm (episodic) through the compiled loop, every row;
     the arrays it wrote."""
-    from bench import compiled as loop
+    from bench.run import compiled as loop
     pk, rk, lk = found
     B, T, S = batch, trials, steps
     x0 = np.stack([plant.initial_state(generators(0, range(B), Role.PLANT_INIT))
@@ -139,7 +139,7 @@ _LOAD_SCRIPT = """
 import time
 w0, c0 = time.perf_counter(), time.process_time()
 import numpy as np
-from bench.throughput import compiled, run_compiled
+from bench.perf.throughput import compiled, run_compiled
 w1, c1 = time.perf_counter(), time.process_time()
 for name in ("mlac", "sac"):
     plant, _, _, found = compiled(name, 1)

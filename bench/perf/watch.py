@@ -24,7 +24,7 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parent.parent.parent
 TESTS = ROOT / "tests" / "perf"
 THRESHOLD_PCT = 50
 """A :data:`STATISTIC` more than this much slower than the previous run's is a regression.

@@ -3,7 +3,7 @@
 When the plant, the reward and the learner of a cell all describe themselves by row kernels
 (:mod:`bench.kernels`), the runner runs each experiment (row) through all its trials in one
 compiled call instead of one Python step for the whole batch: one row's memories stay in cache
-and no Python runs per step. The loop is the runner's (:func:`bench.runner.run`): per step the
+and no Python runs per step. The loop is the runner's (:func:`bench.run.runner.run`): per step the
 learner's ``act``, the runner's clip to the action bounds, the plant's ``step`` (with its
 events), the reward's ``row``, the plant's ``observe`` and the learner's ``update``, then the
 runner's divergence check, storage and diagnostic means, in the Python loop's order. It knows

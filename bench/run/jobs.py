@@ -1,7 +1,7 @@
 """One job of a grid run (a cell and a chunk of its seeds) and its outcome.
 
-Both executors hand these jobs out (:mod:`bench.executor`'s local pool and
-:mod:`bench.dask_executor`'s cluster) to the same job function (:mod:`bench.worker`), so the
+Both executors hand these jobs out (:mod:`bench.run.executor`'s local pool and
+:mod:`bench.run.dask_executor`'s cluster) to the same job function (:mod:`bench.run.worker`), so the
 results are the same. This module is light (no numpy, numba or pyarrow): the parent imports it
 before its workers are started.
 """

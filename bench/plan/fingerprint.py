@@ -30,7 +30,7 @@ from collections.abc import Iterable
 from pathlib import Path
 
 PROJECT_PACKAGES = ("bench", "plants", "learners", "rewards")
-HARNESS = ("bench.runner", "bench.seeding", "bench.grid", "bench.config", "bench.types")
+HARNESS = ("bench.run.runner", "bench.plan.seeding", "bench.plan.grid", "bench.config", "bench.types")
 _DOC_OWNERS = (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)
 
 _trees: dict[tuple[str, str], ast.Module] = {}

@@ -7,7 +7,7 @@ package), so another distribution adds one without the harness knowing its name.
 - ``grid.toml``: the paper's grid, named after the paper;
 - ``<study>/grid.toml``: its variant grids, named ``<paper>-<study>`` (e.g. the ablations of a
   paper's grid are the paper's, and travel with it);
-- ``claims.toml`` and the module ``<package>.paper`` (:mod:`bench.paper`), optionally
+- ``claims.toml`` and the module ``<package>.paper`` (:mod:`bench.claims.paper`), optionally
   ``<package>.report`` (:mod:`reports.report`: its report sections and figures);
 - in the package's ``__init__``, optionally ``GYM_ENVS`` (Gymnasium id -> (grid, reward name),
   :mod:`bench.gymenv`) and ``PROFILE_GRID`` (the grid whose first cell ``python -m bench.perf
@@ -32,7 +32,7 @@ from typing import Any
 from bench.errors import RewardlabError, did_you_mean
 
 GROUP = "rewardlab.papers"
-GRIDS = Path(__file__).parent / "grids"
+GRIDS = Path(__file__).parent.parent / "grids"
 """Folder of the grids that are no paper's: ``GRIDS/<name>/grid.toml``."""
 
 

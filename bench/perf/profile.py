@@ -1,8 +1,8 @@
 """Where the time of one cell goes: ``python -m bench.perf --profile``.
 
 The cell is the first of the grid that a registered paper names as its ``PROFILE_GRID``
-(:mod:`bench.catalog`); the per-step part measures the MLAC learner on the arm with the
-quadratic reward (:mod:`bench.throughput`).
+(:mod:`bench.plan.catalog`); the per-step part measures the MLAC learner on the arm with the
+quadratic reward (:mod:`bench.perf.throughput`).
 
 Every figure is measured by this module when it runs (nothing is typed in): CPU time
 (``time.process_time``) for the in-process parts, so that other load on the machine inflates
@@ -29,11 +29,13 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from bench import catalog, meta, store
 from bench.errors import GridError
-from bench.grid import Grid, resolve_all
-from bench.runner import run
-from bench.throughput import compiled, fresh_load, measure, measure_compiled, run_compiled
+from bench.perf.throughput import compiled, fresh_load, measure, measure_compiled, run_compiled
+from bench.plan import catalog
+from bench.plan.grid import Grid, resolve_all
+from bench.run.runner import run
+from bench.store import meta
+from bench.store import results as store
 from learners.llr.query import _query_row
 from learners.llr.scratch import _new_scratch
 from learners.llr.update import _update_row
@@ -251,12 +253,12 @@ def main(batch: int = 50) -> None:
     print(f"  {'  Python and batching overhead per experiment-step':60s} "
           f"{1e6 / python['median'] - 1e6 / fused['median']:9.2f}")
     start = _python("pass")
-    imports = _python("import bench.executor, bench.runner, bench.grid") - start
+    imports = _python("import bench.run.executor, bench.run.runner, bench.plan.grid") - start
     load = fresh_load()
     w = writing(grid)
     print(f"\n{'per process / per job':62s} {'s':>9s}")
     print(f"  {'interpreter start (python -c pass, wall)':60s} {start:9.3f}")
-    print(f"  {'imports of a worker (bench.executor, runner, grid; wall)':60s} {imports:9.3f}")
+    print(f"  {'imports of a worker (bench.run.executor, runner, grid; wall)':60s} {imports:9.3f}")
     print(f"  {'compiled MLAC + SAC loops loaded and first run (CPU)':60s} "
           f"{load['load_cpu']:9.3f}")
     print(f"  {'Parquet files of one seed (200 trials x 101 steps; CPU)':60s} "

@@ -1,16 +1,16 @@
-"""A paper as a plugin: what the claims engine needs from a paper's folder (:mod:`bench.catalog`).
+"""A paper as a plugin: what the claims engine needs from a paper's folder (:mod:`bench.plan.catalog`).
 
 A paper folder holds ``grid.toml`` (the exact source of every number), ``claims.toml`` (the
 published values, tolerances with their reasons, and the verdicts recorded by
 ``rewardlab claims … --record``) and a Python module (by default ``<package>.paper`` of the
-paper's package, registered in the entry-point group ``rewardlab.papers``: :mod:`bench.catalog`;
+paper's package, registered in the entry-point group ``rewardlab.papers``: :mod:`bench.plan.catalog`;
 a claims file may name another with ``metrics = "module"``) that provides:
 
 - ``load_cells(results, grid, seed) -> list[Cell]``: the stored cells of the grid as last run
   under that base seed, read from the results store only (no plugin is built);
 - ``METRICS``: name -> :class:`ExperimentMetric` or :class:`CurveMetric`;
 - optionally ``KINDS``: paper-specific claim kinds (name -> function, as in
-  :mod:`bench.claimkinds`), and ``READINGS``: option -> allowed values, the named readings of
+  :mod:`bench.claims.kinds`), and ``READINGS``: option -> allowed values, the named readings of
   the paper's definitions that a claims file chooses among (``[reading]``).
 
 So a new paper adds files; the harness core does not grow.
@@ -26,8 +26,8 @@ from typing import Any, Union
 
 import numpy as np
 
-from bench import catalog
 from bench.errors import RewardlabError
+from bench.plan import catalog
 
 Reading = Mapping[str, Any]
 

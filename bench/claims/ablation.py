@@ -13,10 +13,10 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
-from bench import claims
-from bench.claimkinds import fmt
+from bench.claims import engine as claims
+from bench.claims.kinds import fmt
 from bench.errors import ResultsError
-from bench.grid import _show
+from bench.plan.grid import _show
 
 
 def claims_by_axis(claims_file: claims.ClaimsFile, results: Path, grid: str,

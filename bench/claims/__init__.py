@@ -1,0 +1,1 @@
+"""The claims engine: paper plugins, claim kinds, statistics and three-way verdicts."""

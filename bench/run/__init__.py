@@ -1,0 +1,1 @@
+"""Running: the Python and compiled trial loops, executors, worker pools, progress."""
