@@ -214,7 +214,7 @@ def _mlac_reset_row(s, b, trial, explore):  # pragma: no cover - jit
     s.step[b] = 0
 
 
-@kernels.inline
+@kernels.row_kernel
 def _mlac_update_row(s, b, x, u, r, x_next, events, explore, diag):  # pragma: no cover - jit
     """``docs/design.md``, "One MLAC step", steps 3–9, on row b (see the module docstring)."""
     n = x.shape[0]

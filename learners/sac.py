@@ -352,7 +352,7 @@ def _reset_row(s, b, trial, explore):  # pragma: no cover - jit
     s.step[b] = 0
 
 
-@kernels.inline
+@kernels.row_kernel
 def _act_row(s, b, x, explore, u):  # pragma: no cover - jit
     """MLAC step 1 on row b: u_pol = sat(π̂(x_k)); Δu = σ z on exploring steps (z the row's
     next standard normal), else 0; u_k = sat(u_pol + Δu). The actor's query at x_k is kept in
@@ -443,7 +443,7 @@ def _critic_step(s, b, x, r):  # pragma: no cover - jit
     return delta, v_prev
 
 
-@kernels.inline
+@kernels.row_kernel
 def _sac_update_row(s, b, x, u, r, x_next, events, explore, diag):  # pragma: no cover - jit
     """SAC's step on row b: the critic's TD update (step 9), then, unless in the final greedy
     trial, the actor's update(δ · Δu, x_k, u_k) with Δu the pre-saturation noise. Diagnostics:

@@ -44,9 +44,19 @@ def _cache_folder(folder: Path) -> str:
     return f"{os.path.basename(path)}_{hashlib.sha1(path.encode()).hexdigest()}"
 
 
+def _link_or_copy(src: str, dst: str) -> None:
+    """A hard link where the file system allows it, else a copy. A cache file is never
+    written in place (numba writes a temporary file and renames it over the old one), so the
+    original's entries cannot change through the copy's links."""
+    try:
+        os.link(src, dst)
+    except OSError:
+        shutil.copy2(src, dst)
+
+
 def copy_project(dest: Path) -> Path:
     """The project's packages copied to ``dest`` (modification times kept), with the numba
-    cache of every folder."""
+    cache of every folder (linked: it is most of what is copied)."""
     for name in PACKAGES:
         shutil.copytree(ROOT / name, dest / name, copy_function=shutil.copy2,
                         ignore=shutil.ignore_patterns("*.pyc"))
@@ -60,11 +70,11 @@ def copy_project(dest: Path) -> Path:
                 src = Path(cache) / _cache_folder(folder)
                 if src.is_dir():
                     shutil.copytree(src, Path(cache) / _cache_folder(copy),
-                                    copy_function=shutil.copy2, dirs_exist_ok=True)
+                                    copy_function=_link_or_copy, dirs_exist_ok=True)
             else:
                 src = folder / "__pycache__"
                 if src.is_dir():
-                    shutil.copytree(src, copy / "__pycache__", copy_function=shutil.copy2,
+                    shutil.copytree(src, copy / "__pycache__", copy_function=_link_or_copy,
                                     ignore=shutil.ignore_patterns("*.pyc"),
                                     dirs_exist_ok=True)
     return dest
