@@ -41,10 +41,12 @@ argument overrides it); the results are the same either way.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import sys
-from collections.abc import Callable
+import tempfile
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from types import FunctionType, ModuleType
@@ -55,6 +57,11 @@ import numpy as np
 from numba.core import types
 from numba.core.dispatcher import Dispatcher
 from numba.experimental.function_type import _get_wrapper_address
+
+try:
+    import fcntl
+except ImportError:  # not POSIX: no compile lock (see _compiling)
+    fcntl = None
 
 ENV = "REWARDLAB_FUSED"
 
@@ -324,6 +331,33 @@ def unchanged(obj: Any, base: type, *names: str) -> bool:
 
 _entries: dict[tuple[Any, ...], Callable] = {}
 
+COMPILE_LOCKS = Path(tempfile.gettempdir()) / "rewardlab-compile-locks"
+
+
+@contextlib.contextmanager
+def _compiling(name: str) -> Iterator[None]:
+    """Hold a machine-wide lock named after one compiled entry point while it is compiled
+    or loaded. Processes that need the same loop at the same time (a run's pool workers
+    on a cold cache, parallel test workers) would each compile it; with the lock, the first
+    compiles and writes numba's cache, and the others wait and load it from there. Without
+    POSIX file locks (or a writable temporary folder) every process compiles on its own, as
+    numba does."""
+    if fcntl is None:
+        yield
+        return
+    try:
+        COMPILE_LOCKS.mkdir(exist_ok=True)
+        fd = os.open(COMPILE_LOCKS / f"{hashlib.sha256(name.encode()).hexdigest()[:24]}.lock",
+                     os.O_RDWR | os.O_CREAT, 0o666)
+    except OSError:
+        yield
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)    # closing drops the lock; the file stays for the next compiler
+
 
 def entry(fn: Any, arg_types: tuple[Any, ...]) -> Callable:
     """The compiled (and cached) entry point of the numba function ``fn`` for exactly
@@ -336,7 +370,9 @@ def entry(fn: Any, arg_types: tuple[Any, ...]) -> Callable:
     found = _entries.get(key)
     if found is None:
         options = {k: v for k, v in fn.targetoptions.items() if k == "_nrt"}
-        disp = numba.njit(types.none(*arg_types), cache=True, **options)(fn.py_func)
+        f = fn.py_func
+        with _compiling(f"{f.__module__}.{f.__qualname__}{arg_types}"):
+            disp = numba.njit(types.none(*arg_types), cache=True, **options)(f)
         found = _entries[key] = disp.overloads[arg_types].entry_point
     return found
 

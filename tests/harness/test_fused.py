@@ -9,6 +9,7 @@ diverged trials, and the names (and order) of components and diagnostics.
 
 from __future__ import annotations
 
+import os
 import warnings
 
 import numpy as np
@@ -304,3 +305,24 @@ def test_navigation_with_obstacles_two_actions_learned_sigma_and_traces():
     slow, fast = both(cell, [0, 1, 2])
     assert_same_trajectories(slow, fast)
     assert fast.actions.shape[-1] == 2
+
+
+def test_a_loop_is_compiled_by_one_process_at_a_time():
+    """While one process compiles (or loads) a loop, another that needs the same loop waits
+    for it and then loads numba's cache instead of compiling it too (``kernels._compiling``:
+    a lock per entry point, shared by every process through a lock file)."""
+    import threading
+
+    name = f"test-loop-{os.getpid()}"
+    entered = threading.Event()
+
+    def second():
+        with kernels._compiling(name):
+            entered.set()
+
+    with kernels._compiling(name):
+        other = threading.Thread(target=second)
+        other.start()
+        assert not entered.wait(0.5)       # held: the second one waits
+    assert entered.wait(30)                # released: it goes on
+    other.join()
