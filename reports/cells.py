@@ -21,7 +21,6 @@ other plants (e.g. the unicycle) it is left out.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -74,19 +73,11 @@ class CellSummary:
         return int(self.document["schedule"]["base_seed"])
 
 
-def _read_json(path: Path) -> Any:
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        raise ResultsError(f"results file {path} is missing or corrupt",
-                           "rerun the grid (rewardlab run GRID --out RESULTS)") from None
-
-
 def load_cell(folder: Path, label: str) -> CellSummary:
     """Read one cell (see the module docstring: per seed, per column)."""
     record = store.read_cell(folder)
-    info = _read_json(folder / "trajectory_info.json")
-    meta = _read_json(folder / "meta.json") if (folder / "meta.json").exists() else {}
+    info = store.read_json(folder / "trajectory_info.json")
+    meta = store.read_json(folder / "meta.json") if (folder / "meta.json").exists() else {}
     seeds = sorted(store.completed_seeds(folder, check=False))
     if not seeds:
         raise store.no_seeds_error(folder)

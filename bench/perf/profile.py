@@ -190,7 +190,7 @@ def writing(grid_name: str, seeds: int = 5) -> dict[str, float]:
     traj = run(cell, list(range(seeds)))
     out: dict[str, float] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        folder = store.prepare_cell(Path(tmp), cell)
+        folder, _ = store.prepare_cell(Path(tmp), cell)
         store.write_index(Path(tmp), grid.name, grid.source, [cell])
         c0 = time.process_time()
         store.write_seeds(folder, traj)

@@ -161,8 +161,6 @@ def prepare(grid: Grid, out: Path, force: bool, cells: list[ResolvedCell] | None
         folder = store.cell_dir(out, cell)
         done: set[int] = set()
         if folder.exists():
-            if (folder / "cell.json").exists():
-                store.read_cell(folder)
             if not force:
                 scan = store.scan_seeds(folder, verify=True)
                 done = scan.complete
@@ -262,7 +260,7 @@ def _needs_writing(grid: Grid, out: Path, cells: list[ResolvedCell],
         folder = store.cell_dir(out, cell)
         if not (folder / "cell.json").exists() or (folder / "errors.json").exists():
             return True
-        if repair.problems(folder):
+        if store.cell_problem(folder) is not None or repair.problems(folder):
             return True
     return logs.GridLogs(out, cells, missing, log_options).needs_work()
 
@@ -276,8 +274,8 @@ def _run_locked(grid: Grid, out: Path, cells: list[ResolvedCell], missing: dict[
     atomic.remove_stale(store.grid_dir(out, grid.name))
     provenance = meta.provenance()
     for cell in cells:
-        folder = store.prepare_cell(out, cell)
-        fixed = repair.repair(folder, cell, provenance)
+        folder, rewritten = store.prepare_cell(out, cell)
+        fixed = ["cell.json"] * rewritten + repair.repair(folder, cell, provenance)
         if fixed:
             summary.repaired[cell.key] = fixed
     store.write_index(out, grid.name, grid.source, cells)

@@ -1,4 +1,5 @@
-"""Derived files of a results folder that ``run`` rewrites when they are missing or corrupt.
+"""Derived files of a results folder that ``run`` rewrites when they are missing, corrupt or of
+the wrong shape (:mod:`bench.store.schema`: the readers' and ``verify``'s own check).
 
 A cell's Parquet files are the data; ``trajectory_info.json`` (what the metrics need besides the
 arrays) and ``meta.json`` (provenance) are derived. Were they written only next to newly
@@ -13,13 +14,13 @@ read-only); :func:`repair` rewrites them atomically:
 - ``meta.json`` from this run's provenance, marked ``"repaired": true`` (the original wall time
   is lost).
 
+``cell.json`` is rewritten from the grid by :func:`bench.store.results.prepare_cell`;
 ``index.json`` and ``grid.toml`` are rewritten by every run that writes, and left alone when
 they already hold what it would write (:func:`bench.store.atomic.write_text_if_changed`).
 """
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 from typing import Any
@@ -27,39 +28,34 @@ from typing import Any
 import pyarrow.parquet as pq
 
 from bench.config import canonical_json
+from bench.errors import ResultsError
 from bench.plan.grid import build_plugins
 from bench.store import atomic
 from bench.store import results as store
 
 INFO = "trajectory_info.json"
 META = "meta.json"
-INFO_KEYS = ("dt", "state_names", "state_units", "action_names", "action_units",
-             "component_names", "trials", "steps")
 
 
-def _json(path: Path) -> Any:
+def _broken(path: Path) -> bool:
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError):
-        return None
+        store.read_json(path)
+    except ResultsError:
+        return True
+    return False
 
 
 def problems(folder: Path) -> list[str]:
-    """Names of the derived files of a cell folder that are missing or corrupt (only for a
-    cell with stored seeds: an empty cell gets them with its first seed)."""
+    """Names of the derived files of a cell folder that are missing, corrupt or of the wrong
+    shape (:mod:`bench.store.schema`; only for a cell with stored seeds: an empty cell gets
+    them with its first seed)."""
     folder = Path(folder)
     if not store.completed_seeds(folder, check=False):
-        # no data yet: the first stored seed writes trajectory_info.json, unless a corrupt one
-        # is in the way
+        # no data yet: the first stored seed writes trajectory_info.json, unless a broken one
+        # is in the way (and a broken meta.json is rewritten by the first job's end)
         exists = (folder / INFO).exists()
-        return [INFO] if exists and not isinstance(_json(folder / INFO), dict) else []
-    bad = []
-    info = _json(folder / INFO)
-    if not isinstance(info, dict) or any(k not in info for k in INFO_KEYS):
-        bad.append(INFO)
-    if not isinstance(_json(folder / META), dict):
-        bad.append(META)
-    return bad
+        return [INFO] if exists and _broken(folder / INFO) else []
+    return [name for name in (INFO, META) if _broken(folder / name)]
 
 
 def trajectory_info(folder: Path, cell: Any) -> dict[str, Any]:

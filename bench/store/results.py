@@ -39,9 +39,9 @@ import pyarrow.parquet as pq
 
 from bench.config import canonical_json
 from bench.errors import ResultsError
-from bench.plan.grid import KEY_LENGTH, ResolvedCell
+from bench.plan.grid import ResolvedCell
 from bench.run.runner import Trajectories
-from bench.store import atomic
+from bench.store import atomic, schema
 from bench.store.records import cell_record
 
 SEED_RE = re.compile(r"^seed-(\d{6})\.trials\.parquet$")
@@ -77,12 +77,9 @@ def inside(folder: Path, rel: Any) -> Path | None:
     return path
 
 
-_KEY = re.compile(f"[0-9a-f]{{{KEY_LENGTH}}}")
-
-
 def is_cell_key(key: Any) -> bool:
     """A cell key as :mod:`bench.plan.grid` makes them (the folder name of a cell)."""
-    return isinstance(key, str) and _KEY.fullmatch(key) is not None
+    return schema.CELL_KEY.test(key)
 
 
 def cell_dir(out: Path, cell: ResolvedCell) -> Path:
@@ -98,29 +95,68 @@ def seed_paths(folder: Path, seed: int) -> tuple[Path, Path]:
 DERIVED = ("trajectory_info.json", "meta.json", "index.json")
 
 
+def _fix(name: str) -> str:
+    return ("rerun `rewardlab run` on its grid (with the same --out): it rewrites it from the "
+            "stored data" if name in DERIVED or name == "cell.json"
+            else "delete it, or rerun with --force")
+
+
 def _read_json(path: Path) -> Any:
     try:
         return json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
         state = "missing" if isinstance(err, FileNotFoundError) else \
             f"corrupt ({type(err).__name__})"
-        fix = ("rerun `rewardlab run` on its grid (with the same --out): it rewrites it from the "
-               "stored data" if path.name in DERIVED else "delete it, or rerun with --force")
-        raise ResultsError(f"results file {path} is {state}", fix) from None
+        raise ResultsError(f"results file {path} is {state}", _fix(path.name)) from None
 
 
-def prepare_cell(out: Path, cell: ResolvedCell) -> Path:
-    """Create the cell's folder and ``cell.json``, or check the existing one matches."""
+def read_json(path: Path, name: str | None = None) -> Any:
+    """A results file, parsed and checked against the schema of its name
+    (:data:`bench.store.schema.FILES`): ResultsError naming the field if it does not match."""
+    path = Path(path)
+    doc = _read_json(path)
+    why = schema.problem(doc, schema.FILES[name or path.name])
+    if why is not None:
+        raise ResultsError(f"results file {path} is corrupt ({why})", _fix(path.name))
+    return doc
+
+
+def cell_problem(folder: Path) -> str | None:
+    """Why a cell folder's ``cell.json`` cannot be trusted (None if it can): unreadable, the
+    wrong shape, a key or digest that does not name the folder, or a document whose sha256 is
+    not its digest (an edited document)."""
+    path = Path(folder) / "cell.json"
+    try:
+        record = read_json(path)
+    except ResultsError as err:
+        return err.problem.removeprefix(f"results file {path} is ")
+    name = Path(folder).name
+    if record["key"] != name:
+        return f"key: names cell {record['key']}, not its folder {name}"
+    if not record["digest"].startswith(name):
+        return f"digest: does not start with its folder's name {name}"
+    if sha256_bytes(canonical_json(record["document"]).encode("ascii")) != record["digest"]:
+        return "digest: not the sha256 of the document (an edited document)"
+    return None
+
+
+def prepare_cell(out: Path, cell: ResolvedCell) -> tuple[Path, bool]:
+    """Create the cell's folder and ``cell.json``; returns the folder and whether an existing
+    ``cell.json`` was rewritten. The folder's name is the hash of the cell's document, which
+    the grid resolves again: a ``cell.json`` that does not hold exactly that record (edited,
+    truncated, of the wrong shape) is derived data and is rewritten from the grid."""
     folder = cell_dir(out, cell)
     path = folder / "cell.json"
-    if path.exists():
-        record = _read_json(path)
-        if not isinstance(record, dict) or record.get("digest") != cell.digest:
-            raise ResultsError(f"results file {path} does not match cell {cell.key}",
-                               "delete the folder, or rerun with --force")
-    else:
-        atomic.write_text(path, canonical_json(cell_record(cell)) + "\n")
-    return folder
+    text = canonical_json(cell_record(cell)) + "\n"
+    rewrite = path.exists() and cell_problem(folder) is not None
+    if rewrite or not path.exists():
+        atomic.write_text(path, text)
+    elif read_json(path)["digest"] != cell.digest:
+        # a well-formed record of another document under this cell's name: a prefix
+        # collision of two digests, not damage; refuse rather than mix two cells
+        raise ResultsError(f"results file {path} does not match cell {cell.key}",
+                           "delete the folder, or rerun with --force")
+    return folder, rewrite
 
 
 # ---------------------------------------------------------------- manifest
@@ -147,12 +183,10 @@ def read_manifest(folder: Path, strict: bool = True) -> dict[str, dict[str, Any]
         return {}
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
+        why = schema.problem(doc, schema.MANIFEST)
+        if why is not None:
+            raise ValueError(why)
         files = doc["files"]
-        if not isinstance(files, dict) or not all(
-                isinstance(v, dict) and isinstance(v.get("sha256"), str)
-                and isinstance(v.get("bytes"), int) and not isinstance(v["bytes"], bool)
-                and v["bytes"] >= 0 for v in files.values()):
-            raise ValueError("bad entries")
         outside = next((rel for rel in files if inside(folder, rel) is None), None)
         if outside is not None:
             if strict:
@@ -160,10 +194,11 @@ def read_manifest(folder: Path, strict: bool = True) -> dict[str, dict[str, Any]
                                    f"folder: {outside!r}", "rerun the grid to rebuild it "
                                    "(rewardlab run recomputes the cell's seeds)")
             return {}
-    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError):
+    except (OSError, UnicodeDecodeError, ValueError) as err:
         if strict:
-            raise ResultsError(f"results file {path} is corrupt", "rerun the grid to rebuild "
-                               "it (rewardlab run recomputes the cell's seeds)") from None
+            why = f" ({err})" if type(err) is ValueError else ""
+            raise ResultsError(f"results file {path} is corrupt{why}", "rerun the grid to "
+                               "rebuild it (rewardlab run recomputes the cell's seeds)") from None
         return {}
     return files
 
@@ -474,10 +509,7 @@ def read_index(out: Path, grid: str, seed: int | None = None) -> list[dict[str, 
     if not path.exists():
         raise ResultsError(f"no results for grid '{grid}' under {out} (no {path.name})",
                            f"run it first: rewardlab run {grid} --out {out}")
-    doc = _read_json(path)
-    if not isinstance(doc, dict) or not isinstance(doc.get("cells"), list):
-        raise ResultsError(f"results file {path} is corrupt (no cell list)",
-                           "delete it and rerun the grid")
+    doc = read_json(path)
     if seed is None:
         return _index_cells(doc["cells"], path)
     runs = doc.get("runs", {})
@@ -500,26 +532,22 @@ def _valid_index_cells(cells: Any, path: Path) -> bool:
 def _index_cells(cells: Any, path: Path) -> list[dict[str, Any]]:
     """The cell entries of ``index.json``, each checked: a key that is not a cell key (say
     ``../../elsewhere``) would make every reader open a folder outside the grid's."""
-    fix = "rerun the grid to rewrite it (rewardlab run GRID --out RESULTS)"
-    if not isinstance(cells, list):
-        raise ResultsError(f"results file {path} is corrupt (no cell list)", fix)
-    for i, entry in enumerate(cells):
-        if not isinstance(entry, dict) or not is_cell_key(entry.get("key")):
-            raise ResultsError(f"results file {path} is corrupt (cell {i + 1}: no cell key)",
-                               fix)
-        if not isinstance(entry.get("label", ""), str) or not isinstance(
-                entry.get("axes", {}), dict):
-            raise ResultsError(f"results file {path} is corrupt (cell {i + 1}: label or axes)",
-                               fix)
+    why = schema.problem(cells, [schema.INDEX_CELL], "cells")
+    if why is not None:
+        raise ResultsError(f"results file {path} is corrupt ({why})",
+                           "rerun the grid to rewrite it (rewardlab run GRID --out RESULTS)")
     return cells
 
 
 def read_cell(folder: Path) -> dict[str, Any]:
-    record = _read_json(Path(folder) / "cell.json")
-    if not isinstance(record, dict) or "document" not in record:
-        raise ResultsError(f"results file {folder}/cell.json is corrupt",
-                           "delete the cell folder and rerun")
-    return record
+    """A cell's ``cell.json``, checked (:func:`cell_problem`)."""
+    path = Path(folder) / "cell.json"
+    why = cell_problem(folder)
+    if why is not None:
+        raise ResultsError(f"results file {path} is {why}" if why.startswith(("missing",
+                           "corrupt")) else f"results file {path} is corrupt ({why})",
+                           _fix(path.name))
+    return read_json(path)
 
 
 def read_table(folder: Path, path: Path, columns: list[str] | None = None,
@@ -581,7 +609,7 @@ def load(out: Path, grid: str, what: str = "trials") -> "pandas.DataFrame":  # n
 def load_trajectories(folder: Path, seeds: Iterable[int] | None = None) -> Trajectories:
     """The stored seeds of a cell back as :class:`Trajectories` (for metrics and logging)."""
     folder = Path(folder)
-    info = _read_json(folder / "trajectory_info.json")
+    info = read_json(folder / "trajectory_info.json")
     chosen = sorted(completed_seeds(folder, check=False) if seeds is None else seeds)
     if not chosen:
         raise no_seeds_error(folder)

@@ -2,20 +2,22 @@
 
 For each cell folder (one holding ``cell.json``) under RESULTS, a grid folder or a cell folder:
 
-- ``cell.json`` parses and its digest is the sha256 of its document (the key names the folder);
+- ``cell.json`` has its schema (:mod:`bench.store.schema`), its key names the folder and its
+  digest is the sha256 of its document;
 - every file recorded in ``manifest.json`` exists with its recorded size and sha256; Parquet files
   are also decoded with page-checksum verification, MCAP files must have a readable summary;
 - every results or log file under its final name (``seeds/seed-*.parquet``, ``logs/seeds-*``)
   is recorded in the manifest (an unrecorded one is an interrupted write: ``rewardlab run``
   recomputes or rewrites it); temporary ``.*.tmp`` files are not results;
-- ``meta.json``, ``trajectory_info.json`` and ``errors.json`` parse as JSON.
+- ``meta.json``, ``trajectory_info.json``, ``errors.json``, ``manifest.json`` and the grid's
+  ``index.json`` parse and have their schemas: the checks of every reader, so that what
+  ``verify`` calls damaged is what ``rewardlab run`` repairs.
 
 Readers only: no file is changed and no lock is taken.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,9 +25,9 @@ from pathlib import Path
 import pyarrow.parquet as pq
 from mcap.reader import make_reader
 
-from bench.config import canonical_json
 from bench.errors import ResultsError
 from bench.store import results as store
+from bench.store import schema
 
 
 @dataclass
@@ -73,26 +75,22 @@ def _check_structure(path: Path) -> str | None:
 
 def verify_cell(folder: Path, report: Report) -> None:
     report.cells += 1
-    try:
-        record = json.loads((folder / "cell.json").read_text(encoding="utf-8"))
-        digest = hashlib.sha256(canonical_json(record["document"]).encode("ascii")).hexdigest()
-        if digest != record["digest"] or not digest.startswith(folder.name):
-            report.problems.append((folder / "cell.json", "digest does not match the document"))
-    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError):
-        report.problems.append((folder / "cell.json", "not readable"))
+    why = store.cell_problem(folder)
+    if why is not None:
+        report.problems.append((folder / "cell.json", why))
     for name in ("meta.json", "trajectory_info.json", "errors.json"):
         path = folder / name
         if path.exists():
             try:
-                json.loads(path.read_text(encoding="utf-8"))
-            except (OSError, UnicodeDecodeError, ValueError):
-                report.problems.append((path, "not readable JSON"))
+                store.read_json(path)
+            except ResultsError as err:
+                report.problems.append((path, err.problem.removeprefix(
+                    f"results file {path} is ")))
     try:
         manifest = store.read_manifest(folder)
     except ResultsError as err:
-        outside = "outside its cell folder" in err.problem
-        report.problems.append((folder / store.MANIFEST, "names a path outside its cell folder"
-                                if outside else "not readable"))
+        report.problems.append((folder / store.MANIFEST,
+                                err.problem.removeprefix(f"results file {folder / store.MANIFEST} ")))
         manifest = {}
     for rel in manifest:
         path = folder / rel
@@ -108,13 +106,21 @@ def verify_cell(folder: Path, report: Report) -> None:
 
 
 def verify_index(grid_folder: Path, report: Report) -> None:
-    """``index.json`` lists cell keys whose folders are there (a listed key that is no cell key,
-    or whose folder is missing, is damage that ``rewardlab run`` rewrites)."""
+    """``index.json`` has its schema and lists cell keys whose folders are there (a listed key
+    that is no cell key, or whose folder is missing, is damage that ``rewardlab run``
+    rewrites)."""
     path = grid_folder / "index.json"
     try:
-        cells = store.read_index(grid_folder.parent, grid_folder.name)
-    except ResultsError:
-        report.problems.append((path, "not a valid index (rewardlab run rewrites it)"))
+        store.read_json(path)
+    except ResultsError as err:
+        report.problems.append((path, "not a valid index (" + err.problem.removeprefix(
+            f"results file {path} is ") + "; rewardlab run rewrites it)"))
+    try:  # the cell list alone: a damaged entry elsewhere must not hide a missing cell
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return
+    cells = doc.get("cells") if isinstance(doc, dict) else None
+    if schema.problem(cells, [schema.INDEX_CELL]) is not None:
         return
     for entry in cells:
         if not (grid_folder / entry["key"] / "cell.json").is_file():

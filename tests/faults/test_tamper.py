@@ -80,7 +80,7 @@ def test_an_index_key_outside_the_grid_is_damage_for_every_reader(cli, fresh, tm
     res = cli("report", results, "-o", tmp_path / "rep")
     no_traceback(res.stdout, res.stderr)
     _no_secret(res.stdout, res.stderr)
-    one_line_error(res, "index.json is corrupt", "no cell key")
+    one_line_error(res, "index.json is corrupt", "expected a cell key")
     assert not (tmp_path / "rep").exists()
     res = cli("verify", results)
     assert res.returncode == 1 and "not a valid index" in res.stdout + res.stderr

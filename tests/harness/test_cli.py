@@ -191,15 +191,19 @@ def test_damaged_results_file_is_reported_and_recomputed_by_run(tmp_path):
     assert victim.read_bytes() == good  # recomputed, bit for bit
 
 
-def test_corrupt_cell_record_exits_2(tmp_path):
+def test_corrupt_cell_record_is_rewritten_from_the_grid(tmp_path):
+    """cell.json is derived: the folder's name is the hash of the document the grid resolves."""
     out = tmp_path / "out"
     assert main(["run", "smoke", "--out", str(out), "--workers", "1", "--progress", "none",
                  "--experiments", "2"]) == 0
     key = store.read_index(out, "smoke")[0]["key"]
     cell_json = out / "smoke" / key / "cell.json"
+    good = cell_json.read_text()
     cell_json.write_text("{not json")
     res = rewardlab("run", "smoke", "--out", str(out), "--experiments", "2")
-    assert res.returncode == 2 and "cell.json is corrupt" in res.stderr
+    assert res.returncode == 0, res.stderr
+    assert "rewrote cell.json" in res.stdout and "nothing to compute" in res.stdout, res.stdout
+    assert cell_json.read_text() == good
 
 
 # ---------------------------------------------------------------- fault tolerance (tests/faults
