@@ -36,7 +36,7 @@ from bench.perf import watch as perfwatch
 from bench.plan.grid import Grid
 from bench.plan.seeding import Role, generator
 from bench.run.executor import check_out, run_grid
-from bench.store import atomic, lock
+from bench.store import atomic, lock, schema
 from bench.store import results as store
 from reports.report import build, reported
 
@@ -85,10 +85,9 @@ def _previous(out: Path, date: str) -> tuple[str, dict[str, Any]] | None:
         except (OSError, UnicodeDecodeError, ValueError) as err:
             doc, why = None, type(err).__name__
         else:
-            why = "not a summary"
-        if isinstance(doc, dict) and isinstance(doc.get("claims"), dict) and isinstance(
-                doc.get("metrics"), dict):
-            return name, doc
+            why = schema.problem(doc, schema.SUMMARY)
+            if why is None:
+                return name, doc
         print(f"rewardlab: warning: skipping the corrupt summary {path} ({why}); comparing "
               f"with the night before it", file=sys.stderr)
     return None

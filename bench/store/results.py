@@ -17,7 +17,8 @@ name (written to a temporary name, then renamed). A seed is complete when both o
 in the manifest and present; the manifest entry is the commit point, so a seed whose files were
 written but not recorded (a kill in between) is recomputed. Every read checks the file against
 its manifest entry: a damaged file is a one-line :class:`ResultsError` naming it for readers, and
-``rewardlab run`` recomputes it (:func:`scan_seeds`).
+``rewardlab run`` recomputes it (:func:`scan_seeds`). Every JSON file is read through
+:func:`read_json`, which checks it against its schema (:mod:`bench.store.schema`).
 
 Step rows run k = 0 … steps per trial: ``state.*`` is x_k, ``action.*`` is u_k and ``reward`` is
 r_{k+1}; the last row of a trial (k = steps) holds x_N with NaN action and reward.

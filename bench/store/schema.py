@@ -63,9 +63,15 @@ TRAJECTORY_INFO = {"dt": NUMBER, "state_names": [str], "state_units": [str],
 MANIFEST = {"files": Map({"sha256": SHA256, "bytes": COUNT})}
 ERRORS = [{"seeds": [INT], "error": str, "log?": str}]
 
+INTERVAL = Where(lambda v: isinstance(v, list) and len(v) == 3 and all(NUMBER.test(x) for x in v),
+                 "[estimate, low, high]")
+SUMMARY = {"claims": Map(Map({"verdict?": (str, type(None))})),
+           "metrics": Map(Map({"key": str, "config?": str, "final_return?": INTERVAL}))}
+"""A night's ``summary.json`` (:mod:`bench.nightly`), as far as the next night compares it."""
+
 FILES = {"index.json": INDEX, "cell.json": CELL, "meta.json": META,
          "trajectory_info.json": TRAJECTORY_INFO, "manifest.json": MANIFEST,
-         "errors.json": ERRORS}
+         "errors.json": ERRORS, "summary.json": SUMMARY}
 """The schema of each results file, by file name."""
 
 

@@ -193,3 +193,17 @@ def test_the_checker_names_the_field():
     assert schema.problem({"files": {"a": {"sha256": "0" * 64, "bytes": -1}}},
                           schema.MANIFEST).startswith("files.a.bytes:")
     assert schema.problem([1], schema.META).startswith("the file: expected an object")
+
+
+def test_a_night_summary_of_the_wrong_shape_is_skipped(tmp_path, capsys):
+    from bench import nightly
+    good = {"claims": {"engel2014": {"T1": {"verdict": "reproduced"}}},
+            "metrics": {"g": {"a": {"key": "0" * 16, "config": "c",
+                                    "final_return": [1.0, 0.5, 1.5]}}}}
+    bad = {**good, "metrics": {"g": {"a": {"key": "0" * 16, "final_return": [1.0]}}}}
+    for date, doc in (("2026-12-01", good), ("2026-12-02", bad)):
+        (tmp_path / date).mkdir()
+        (tmp_path / date / "summary.json").write_text(json.dumps(doc))
+    assert nightly._previous(tmp_path, "2026-12-03") == ("2026-12-01", good)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "metrics.g.a.final_return: expected [estimate, low, high]" in err[0]
