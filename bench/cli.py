@@ -34,6 +34,16 @@ class Terminated(BaseException):
     writer processes are stopped, temporary files removed, the lock released."""
 
 
+def _positive_seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a number of seconds") from None
+    if not 0 < value < float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number above 0, got {text}")
+    return value
+
+
 def _nonnegative_seconds(text: str) -> float:
     try:
         value = float(text)
@@ -106,6 +116,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--wait", type=_nonnegative_seconds, default=0.0, metavar="SECONDS",
                    help="if another rewardlab process writes this grid's results folder, wait "
                         "up to SECONDS for it (default: 0, exit 2 at once)")
+    r.add_argument("--job-timeout", type=_positive_seconds, default=None, metavar="SECONDS",
+                   help="stop a job (an error record of its cell) after SECONDS without "
+                        "progress, compilation included (default: from the job's size, "
+                        "never less than 15 minutes; local executor)")
     r.add_argument("--memory-limit", default=None, metavar="SIZE",
                    help="refuse jobs estimated to need more memory, e.g. 8GiB (default: "
                         "$REWARDLAB_MEMORY_LIMIT, else 80%% of the RAM)")
@@ -217,7 +231,8 @@ def _run_one(grid, args: argparse.Namespace) -> int:
     summary = run_grid(grid, Path(args.out), workers=args.workers, force=args.force,
                        progress=args.progress, log=args.log, rerun=not args.no_rerun,
                        mcap=not args.no_mcap, executor=args.executor, scheduler=args.scheduler,
-                       wait=args.wait, memory_limit=args.memory_limit)
+                       wait=args.wait, memory_limit=args.memory_limit,
+                       job_timeout=args.job_timeout)
     n_new = sum(len(v) for v in summary.computed.values())
     n_old = sum(summary.skipped.values())
     seed = f" (base seed {grid.base_seed})"

@@ -48,6 +48,7 @@ from bench.plan.grid import Grid, ResolvedCell, resolve_all
 from bench.run import pool
 from bench.run.jobs import THREAD_VARS, Job, JobOutcome
 from bench.run.progress import Progress
+from bench.run.timeout import job_bound, message
 from bench.store import atomic, lock, meta
 
 # In seed-units: what a job costs whatever its size. The compiled trial loops (bench.kernels)
@@ -179,17 +180,23 @@ def prepare(grid: Grid, out: Path, force: bool, cells: list[ResolvedCell] | None
 def run_grid(grid: Grid, out: Path, workers: int | None = None, force: bool = False,
              progress: str = "auto", log: str = "all", rerun: bool = True, mcap: bool = True,
              executor: str = "local", scheduler: str | None = None, wait: float = 0.0,
-             memory_limit: str | int | None = None) -> RunSummary:
+             memory_limit: str | int | None = None,
+             job_timeout: float | None = None) -> RunSummary:
     """Run every missing (cell, seed) of ``grid`` into ``out``.
 
     ``log`` ('all', 'final', 'none'), ``rerun`` and ``mcap`` choose the viewer logs that are
     written beside the Parquet files of each job (see :mod:`bench.logs`). ``wait``: seconds to
     wait for another writer of the same grid folder (then exit 2, :mod:`bench.store.lock`);
-    ``memory_limit``: bytes or a size such as ``'8GiB'`` (:mod:`bench.plan.validate`)."""
+    ``memory_limit``: bytes or a size such as ``'8GiB'`` (:mod:`bench.plan.validate`);
+    ``job_timeout``: seconds a job may go without progress (default: from its size,
+    :mod:`bench.run.timeout`)."""
     out = Path(out)
     if executor not in ("local", "dask"):
         raise RewardlabError(f"unknown executor '{executor}'", "use local or dask")
     check_out(out)
+    if executor == "dask" and job_timeout is not None:
+        raise RewardlabError("--job-timeout applies to the local executor only",
+                             "leave it out with --executor dask, or run with --executor local")
     if executor == "dask":
         from bench.run import dask_executor  # lazy: see the module docstring
         dask_executor.require_distributed()  # fail before anything is written
@@ -201,7 +208,7 @@ def run_grid(grid: Grid, out: Path, workers: int | None = None, force: bool = Fa
     workers_ready = _prestarted(workers) if executor == "local" else None
     try:
         return _run_grid(grid, out, workers, force, progress, log_options, executor, scheduler,
-                         wait, limit, workers_ready)
+                         wait, limit, workers_ready, job_timeout)
     finally:
         if workers_ready is not None:
             workers_ready.close(graceful=False)   # whatever the run did not use (or an error)
@@ -224,7 +231,8 @@ def _prestarted(workers: int) -> Any:
 
 def _run_grid(grid: Grid, out: Path, workers: int, force: bool, progress: str,
               log_options: logs.Options, executor: str, scheduler: str | None, wait: float,
-              limit: tuple[int, str], workers_ready: Any) -> RunSummary:
+              limit: tuple[int, str], workers_ready: Any,
+              job_timeout: float | None = None) -> RunSummary:
     cells = resolve_all(grid)
     probes = validate.check_plugins(cells)
     validate.check_memory_early(cells, probes, grid.experiments, limit)
@@ -240,7 +248,7 @@ def _run_grid(grid: Grid, out: Path, workers: int, force: bool, progress: str,
         # under the lock: seeds that another writer stored meanwhile are not computed again
         cells, missing, skipped = prepare(grid, out, force, cells)
         return _run_locked(grid, out, cells, missing, skipped, workers, progress, log_options,
-                           executor, scheduler, workers_ready)
+                           executor, scheduler, workers_ready, job_timeout)
 
 
 def _needs_writing(grid: Grid, out: Path, cells: list[ResolvedCell],
@@ -269,7 +277,8 @@ def _needs_writing(grid: Grid, out: Path, cells: list[ResolvedCell],
 
 def _run_locked(grid: Grid, out: Path, cells: list[ResolvedCell], missing: dict[int, list[int]],
                 skipped: dict[str, int], workers: int, progress: str, log_options: logs.Options,
-                executor: str, scheduler: str | None, workers_ready: Any = None) -> RunSummary:
+                executor: str, scheduler: str | None, workers_ready: Any = None,
+                job_timeout: float | None = None) -> RunSummary:
     from bench.store import repair
     from bench.store import results as store  # lazy: see the module docstring
     summary = RunSummary(grid=grid.name, out=out, cells=cells, skipped=skipped)
@@ -328,7 +337,8 @@ def _run_locked(grid: Grid, out: Path, cells: list[ResolvedCell], missing: dict[
         else:
             summary.retried = _run_local(cells, jobs, workers, bar, finish,
                                          _kept(log_options),
-                                         [store.cell_dir(out, c) for c in cells], workers_ready)
+                                         [store.cell_dir(out, c) for c in cells], workers_ready,
+                                         job_timeout)
     finally:
         bar.close()
         job_logs.close()
@@ -355,10 +365,13 @@ def _kept(options: logs.Options) -> str:
 
 def _run_local(cells: list[ResolvedCell], jobs: list[Job], workers: int, bar: Progress,
                finish: Callable[[JobOutcome], None], keep: str = "all",
-               folders: list[Path] | None = None, workers_ready: Any = None) -> int:
+               folders: list[Path] | None = None, workers_ready: Any = None,
+               job_timeout: float | None = None) -> int:
     """Run ``jobs`` on a :class:`bench.run.pool.Pool` (``workers_ready``: one already started by
     ``_prestarted``); returns how many were retried. With ``folders`` (each cell's results
-    folder) the workers stage the seed files there."""
+    folder) the workers stage the seed files there; a job silent for longer than its bound
+    (``job_timeout``, or :func:`bench.run.timeout.job_bound`) is stopped and becomes an error
+    record."""
     from bench.run.worker import isolated_job  # lazy: see the module docstring
     plugins = registry.in_process()
     calls = [(isolated_job, (cells[j.cell], j, plugins, keep,
@@ -375,8 +388,20 @@ def _run_local(cells: list[ResolvedCell], jobs: list[Job], workers: int, bar: Pr
     def on_error(i: int, text: str) -> None:
         finish(JobOutcome(jobs[i], error=f"worker failed: {text}"))
 
+    def on_timeout(i: int, text: str) -> None:
+        bar.note(f"rewardlab: warning: {where(i)} {text}")
+        finish(JobOutcome(jobs[i], error=text))
+
+    def on_stall(i: int, seconds: float, allowed: float) -> None:
+        bar.note(f"rewardlab: {where(i)} has not advanced for {seconds:.0f} s "
+                 f"(stopped after {allowed:g} s without progress)")
+
+    limits = [job_bound(cells[j.cell].steps, cells[j.cell].trials, len(j.seeds), job_timeout)
+              for j in jobs]
+
     runner = workers_ready or pool.Pool(min(workers, len(jobs)), initializer=_init_worker,
                                         env={v: "1" for v in THREAD_VARS})
     report = runner.run(calls, on_done=lambda i, outcome: finish(outcome), on_error=on_error,
-                        on_progress=bar.advance, on_retry=on_retry)
+                        on_progress=bar.advance, on_retry=on_retry, limits=limits,
+                        timed_out=message, on_stall=on_stall, on_timeout=on_timeout)
     return len(report.retried)

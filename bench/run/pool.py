@@ -44,6 +44,7 @@ from typing import Any
 RETRIES = 2
 SHUTDOWN_GRACE_S = 5.0   # a worker told to stop (pipe closed) is killed after this
 POLL_S = 0.5             # how often the parent wakes up when nothing happens
+STALL_NOTE_S = 60.0      # a job silent this long is shown (a healthy trial rarely takes this)
 
 _PR_SET_PDEATHSIG = 1
 
@@ -91,6 +92,7 @@ def _worker_main(conn: connection.Connection, parent_pid: int,
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     if initializer is not None:
         initializer(_PipeSink(conn), *initargs)
+    conn.send(("ready", None, 0))   # a job's time limit counts from here, not from our start
     while True:
         try:
             msg = conn.recv()
@@ -144,6 +146,10 @@ class _Worker:
     conn: connection.Connection
     index: int | None = None       # the job it runs
     progress: int = 0              # progress it reported for that job
+    clock: float = 0.0             # when it got that job or last reported progress
+    reported: bool = False         # whether it reported progress for that job
+    stalled: bool = False          # whether its silence was already shown
+    ready: bool = False            # whether its start-up (imports, initializer) is over
 
 
 @dataclass
@@ -158,6 +164,11 @@ class Pool:
     text)`` when the job raised (not retried: an exception is deterministic) or when its
     worker died more than ``retries`` times; ``on_progress(steps)`` for what workers report
     (negative when a dead worker's job is rolled back); ``on_retry(index, reason, attempt)``.
+    ``limits[index]``: (seconds before the job's first progress report, seconds between two)
+    after which its worker is killed and replaced and the job reported through ``on_error``
+    (or ``on_timeout``) with ``timed_out(seconds)`` (not retried: a job that hangs would hang
+    again);
+    ``on_stall(index, seconds, limit)`` once per silence that passes :data:`STALL_NOTE_S`.
     An exception raised by a callback stops the pool (every worker is killed) and propagates.
     """
 
@@ -223,7 +234,11 @@ class Pool:
     def run(self, jobs: Sequence[tuple[Callable[..., Any], tuple]], *,
             on_done: Callable[[int, Any], None], on_error: Callable[[int, str], None],
             on_progress: Callable[[int], None] = lambda steps: None,
-            on_retry: Callable[[int, str, int], None] | None = None) -> PoolReport:
+            on_retry: Callable[[int, str, int], None] | None = None,
+            limits: Sequence[tuple[float, float]] | None = None,
+            timed_out: Callable[[float], str] = lambda s: f"did not finish within {s:g} s",
+            on_stall: Callable[[int, float, float], None] | None = None,
+            on_timeout: Callable[[int, str], None] | None = None) -> PoolReport:
         report = PoolReport()
         pending: deque[int] = deque(range(len(jobs)))
         deaths: dict[int, list[str]] = {}
@@ -263,16 +278,42 @@ class Pool:
                         finished.append(("error", index,
                                          (f"its worker process {reason}, "
                                           f"{len(deaths[index])} times (every attempt)")))
+                if limits is not None:
+                    self._watch(limits, finished, on_progress, timed_out, on_stall)
                 # The workers whose jobs finished start their next ones before the parent
                 # stores the results (on_done writes files and logs): a worker does not sit
                 # idle while the parent writes.
                 self._hand_out(pending, jobs)
                 for kind, index, value in finished:
-                    (on_done if kind == "done" else on_error)(index, value)
+                    callback = {"done": on_done, "timeout": on_timeout or on_error}
+                    callback.get(kind, on_error)(index, value)
             ok = True
         finally:
             self.close(graceful=ok)
         return report
+
+    def _watch(self, limits: Sequence[tuple[float, float]],
+               finished: list[tuple[str, int, Any]], on_progress: Callable[[int], None],
+               timed_out: Callable[[float], str],
+               on_stall: Callable[[int, float, float], None] | None) -> None:
+        """Stop the jobs silent for longer than their limit (their workers are killed and
+        replaced later by ``_hand_out``); show the ones silent for long. A worker still
+        starting is not timed (a fresh interpreter's imports are not the job's)."""
+        now = time.monotonic()
+        for w in [w for w in self.workers if w.index is not None and w.ready]:
+            first, between = limits[w.index]
+            allowed = between if w.reported else first
+            silent = now - w.clock
+            if silent > allowed:
+                index, rolled = w.index, w.progress
+                w.index = None
+                self._discard(w)
+                if rolled:
+                    on_progress(-rolled)
+                finished.append(("timeout", index, timed_out(allowed)))
+            elif silent > STALL_NOTE_S and not w.stalled and on_stall is not None:
+                w.stalled = True
+                on_stall(w.index, silent, allowed)
 
     def _hand_out(self, pending: deque[int], jobs: Sequence[tuple[Callable[..., Any], tuple]]
                   ) -> None:
@@ -288,6 +329,7 @@ class Pool:
                 ) -> None:
         fn, args = jobs[index]
         w.index, w.progress = index, 0
+        w.clock, w.reported, w.stalled = time.monotonic(), False, False
         try:
             w.conn.send((index, fn, args))
         except (pickle.PicklingError, TypeError, AttributeError):
@@ -313,8 +355,14 @@ class Pool:
                     finished.append(("error", index, (f"its result could not be read: "
                                                       f"{type(err).__name__}: {err}")))
                 return False  # the stream may be out of step: replace the worker
+            if kind == "ready":
+                w.ready = True
+                if not w.reported:
+                    w.clock = time.monotonic()
+                continue
             if kind == "progress":
                 w.progress += value
+                w.clock, w.reported, w.stalled = time.monotonic(), True, False
                 on_progress(value)
                 continue
             w.index, w.progress = None, 0

@@ -53,6 +53,32 @@ class SlowRandom(UniformRandom):
         return super().reset_trial(trial, explore)
 
 
+def reporting_sleeper(reports: int, gap: float) -> int:
+    """A pool job that reports one step every ``gap`` seconds, ``reports`` times: a slow but
+    healthy job, silent for less than its bound at a time although longer in all."""
+    from bench.run import worker
+    for _ in range(reports):
+        time.sleep(gap)
+        worker.report(1)
+    return reports
+
+
+def sleeping_policy(obs):
+    """A policy (``policy = "faultplugins:sleeping_policy"``) whose call never returns in a
+    test's time: a job that hangs."""
+    time.sleep(10000)
+
+
+def none_policy(obs):
+    """A policy that returns nothing (None): a broken contract, not a divergence."""
+
+
+def nan_policy(obs):
+    """A policy whose second row's action, and every action from the third step on, is NaN."""
+    nan_policy.calls = getattr(nan_policy, "calls", 0) + 1
+    return obs[:, :1] * (float("nan") if nan_policy.calls > 2 else 0.0)
+
+
 class HungryLearner(FixedFeedback):
     """Says (through the optional ``memory_bytes``) that it needs a terabyte per experiment."""
 
