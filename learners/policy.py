@@ -18,6 +18,10 @@ The target is either
 
 Actions may be of any float dtype (SB3 returns float32): they are converted to float64 and
 clipped to the plant's action bounds (the learner contract; the runner clips the same way).
+An action that is None, not numeric or NaN is the policy's bug (a policy learns nothing, so it
+cannot diverge): the job stops with a :class:`ContractError` naming the trial and step, an error
+record of its cell, before the plant sees the action. A *learner's* NaN is a diverged trial
+instead (``bench.run.runner``), which the papers' claims count.
 
 Batch invariance (row i of the actions may depend on row i of the observations only, so that
 any grouping of seeds into jobs gives bit-identical results): by default the policy is called
@@ -145,22 +149,40 @@ class Policy:
         self._run = _call(load_target(config.policy), config.deterministic)
         self._m = action_spec.size
         self._low, self._high = action_spec.low_array, action_spec.high_array
+        self._trial, self._step = 0, 0
 
     def reset_trial(self, trial: int, explore: bool) -> None:
-        pass
+        self._trial, self._step = trial, 0
 
     def _actions(self, obs: np.ndarray, rows: int) -> np.ndarray:
+        name = f"learner policy: '{self.config.policy}'"
         try:
-            out = np.asarray(self._run(obs), dtype=np.float64)
+            raw = self._run(obs)
         except Exception as err:  # the job's error record names the policy
-            raise ContractError(f"learner policy: '{self.config.policy}' raised "
-                                f"{type(err).__name__}: {err}", "fix the policy") from err
+            raise ContractError(f"{name} raised {type(err).__name__}: {err}",
+                                "fix the policy") from err
+        where = f"at trial {self._trial}, step {self._step}"
+        if raw is None:
+            raise ContractError(f"{name} returned None {where}",
+                                "return the actions, an array of shape (rows, action size)")
+        try:
+            out = np.asarray(raw, dtype=np.float64)
+        except (TypeError, ValueError) as err:
+            raise ContractError(f"{name} returned a non-numeric action {where} "
+                                f"({type(raw).__name__}: {err})",
+                                "return the actions as numbers") from None
         if rows == 1 and out.shape in ((self._m,), ()):
             out = out.reshape(1, self._m)
         if out.shape != (rows, self._m):
-            raise ContractError(f"learner policy: '{self.config.policy}' returned shape "
-                                f"{out.shape} for {rows} observation row(s); expected "
-                                f"{(rows, self._m)}", "return one action row per observation")
+            raise ContractError(f"{name} returned shape {out.shape} for {rows} observation "
+                                f"row(s) {where}; expected {(rows, self._m)}",
+                                "return one action row per observation")
+        if np.isnan(out).any():
+            # A policy learns nothing, so a NaN is its own bug, not a divergence: stop the
+            # job here, before the plant sees it (a learner's NaN is a diverged trial).
+            raise ContractError(f"{name} returned a NaN action {where}",
+                                "return finite actions (they are clipped to the plant's "
+                                "bounds)")
         return out
 
     def act(self, x: np.ndarray, explore: bool) -> np.ndarray:
@@ -168,6 +190,7 @@ class Policy:
             u = self._actions(x.copy(), x.shape[0])
         else:
             u = np.concatenate([self._actions(x[i:i + 1].copy(), 1) for i in range(x.shape[0])])
+        self._step += 1
         # within the bounds, as the learner contract asks (the runner's clip is then a no-op)
         return np.clip(u, self._low, self._high)
 

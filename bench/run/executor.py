@@ -36,6 +36,7 @@ import math
 import os
 import sys
 import time
+from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,7 +46,7 @@ from bench import logs
 from bench.errors import RewardlabError
 from bench.plan import registry, validate
 from bench.plan.grid import Grid, ResolvedCell, resolve_all
-from bench.run import pool
+from bench.run import numeric, pool
 from bench.run.jobs import THREAD_VARS, Job, JobOutcome
 from bench.run.progress import Progress
 from bench.run.timeout import job_bound, message
@@ -300,11 +301,14 @@ def _run_locked(grid: Grid, out: Path, cells: list[ResolvedCell], missing: dict[
     bar.cells = sum(1 for left in per_cell_left.values() if left == 0)
     bar.experiments = sum(skipped.values())
     walls: dict[int, float] = {}
+    numeric_warnings: dict[int, Counter] = {}
     start = time.perf_counter()
 
     def finish(outcome: JobOutcome) -> None:
         cell = cells[outcome.job.cell]
         folder = store.cell_dir(out, cell)
+        if outcome.warnings:
+            numeric_warnings.setdefault(outcome.job.cell, Counter()).update(outcome.warnings)
         walls[outcome.job.cell] = walls.get(outcome.job.cell, 0.0) + outcome.wall
         if outcome.storage is not None:
             raise atomic.StorageError(*outcome.storage)
@@ -348,6 +352,10 @@ def _run_locked(grid: Grid, out: Path, cells: list[ResolvedCell], missing: dict[
         with contextlib.suppress(OSError):
             atomic.remove_stale(store.grid_dir(out, grid.name))
     summary.wall = time.perf_counter() - start
+    for i, counts in sorted(numeric_warnings.items()):
+        print(f"rewardlab: warning: cell {cells[i].label}: numeric warnings in its plugins: "
+              f"{numeric.summary(counts)}; non-finite values are stored as diverged trials",
+              file=sys.stderr)
     for i, records in job_logs.errors.items():
         summary.log_errors[cells[i].key] = records
     for cell in cells:  # errors.json holds this run's failures (jobs and logs), or nothing

@@ -35,6 +35,8 @@ class JobOutcome:
     written there under temporary names (``store.stage_seeds``)."""
     storage: tuple[str, str] | None = None
     """A storage failure where the job ran (problem, fix): the parent stops the run with it."""
+    warnings: dict[str, int] | None = None
+    """Numeric warnings of the job's plugins, by message (:mod:`bench.run.numeric`)."""
 
 
 @contextlib.contextmanager

@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import time
 import traceback
+from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from bench.plan import registry
 from bench.plan.grid import ResolvedCell
-from bench.run import runner
+from bench.run import numeric, runner
 from bench.run.jobs import Job, JobOutcome
 from bench.store import atomic
 from bench.store import results as store
@@ -42,8 +43,10 @@ def execute_job(cell: ResolvedCell, job: Job,
     travels back to the process that writes. A storage failure while staging (a full disk)
     is not a job error but the run's: the parent raises it (``JobOutcome.storage``)."""
     start = time.perf_counter()
+    counts: Counter = Counter()
     try:
-        traj = runner.run(cell, job.seeds, progress=progress or report)
+        with numeric.counted(counts):
+            traj = runner.run(cell, job.seeds, progress=progress or report)
         encoded = (store.encode_seeds(traj) if stage_in is None
                    else store.stage_seeds(Path(stage_in), traj))
     except atomic.StorageError as err:
@@ -52,12 +55,12 @@ def execute_job(cell: ResolvedCell, job: Job,
     except Exception as err:  # noqa: BLE001 - one bad cell must not kill the grid
         tb = traceback.format_exc(limit=8)
         return JobOutcome(job, error=f"{type(err).__name__}: {err}\n{tb}",
-                          wall=time.perf_counter() - start)
+                          wall=time.perf_counter() - start, warnings=dict(counts) or None)
     # Spread final trials pickle as the final trial alone (Trajectories.__reduce__).
     kept = (traj if keep == "all" else traj.final_trial().spread_final() if keep == "final"
             else None)
     return JobOutcome(job, trajectories=kept, wall=time.perf_counter() - start,
-                      encoded=encoded)
+                      encoded=encoded, warnings=dict(counts) or None)
 
 
 def isolated_job(cell: ResolvedCell, job: Job,

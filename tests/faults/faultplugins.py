@@ -34,6 +34,15 @@ class ExitReward(Quadratic):
         os._exit(3)
 
 
+class OverflowReward(Quadratic):
+    """The quadratic reward times 1e308 in NumPy (the Python loop): it overflows to -inf at
+    every step, with NumPy's RuntimeWarning each time."""
+
+    def __call__(self, x, u, x_next, events=None):
+        import numpy as np
+        return super().__call__(x, u, x_next, events) * np.float64(1e308) * np.float64(1e308)
+
+
 class RaisingInitLearner(FixedFeedback):
     """Raises in ``__init__`` (a plugin bug only building it can find)."""
 
@@ -88,7 +97,8 @@ class HungryLearner(FixedFeedback):
 
 ENTRY_POINTS = {
     "rewardlab.rewards": {"segv_test": "faultplugins:SegfaultReward",
-                          "exit_test": "faultplugins:ExitReward"},
+                          "exit_test": "faultplugins:ExitReward",
+                          "overflow_test": "faultplugins:OverflowReward"},
     "rewardlab.learners": {"raise_init_test": "faultplugins:RaisingInitLearner",
                            "slow_test": "faultplugins:SlowRandom",
                            "hungry_test": "faultplugins:HungryLearner",

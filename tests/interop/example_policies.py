@@ -31,3 +31,22 @@ def wrong_shape(obs):
 
 
 not_callable = 42
+
+
+def returns_none(obs):
+    """Forgets to return (or ``builtins:print``)."""
+
+
+def returns_text(obs):
+    return "left"
+
+
+def nan_from_step_3(obs):
+    """Finite actions for three calls, then NaN (a bug that shows late)."""
+    nan_from_step_3.calls = getattr(nan_from_step_3, "calls", 0) + 1
+    return np.full((obs.shape[0], 1), np.nan if nan_from_step_3.calls > 3 else 0.0)
+
+
+def huge(obs):
+    """Infinite actions: numbers, clipped to the bounds."""
+    return np.full((obs.shape[0], 1), np.inf)

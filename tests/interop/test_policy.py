@@ -102,6 +102,33 @@ def test_a_wrong_shape_is_a_contract_error():
         learner.act(np.zeros((2, 2)), True)
 
 
+def _arm_policy(name):
+    from plants.arm import Arm
+    arm = Arm(Arm.Config())
+    return Policy(PolicyConfig(policy=f"example_policies:{name}"), arm.state_spec,
+                  arm.action_spec, [], [])
+
+
+@pytest.mark.parametrize(("name", "message"), [
+    ("returns_none", r"returned None at trial 4, step 0"),
+    ("returns_text", r"returned a non-numeric action at trial 4, step 0 \(str:"),
+    ("nan_from_step_3", r"returned a NaN action at trial 4, step 1"),
+])
+def test_a_none_text_or_nan_action_is_a_contract_error_naming_trial_and_step(name, message):
+    """A policy's NaN is its bug (it learns nothing), stopped before the plant sees it."""
+    learner = _arm_policy(name)
+    learner.reset_trial(4, True)
+    with pytest.raises(ContractError, match=message):
+        for _ in range(3):
+            learner.act(np.zeros((2, 2)), True)   # two rows: the policy's third call is step 1
+
+
+def test_an_infinite_action_is_clipped_to_the_bounds():
+    learner = _arm_policy("huge")
+    learner.reset_trial(0, True)
+    assert learner.act(np.zeros((2, 2)), True).tolist() == [[10.0], [10.0]]
+
+
 @pytest.mark.parametrize(("policy", "message"), [
     ("no_colon", "is not 'module:callable'"),
     ("no_such_module_xyz:f", "cannot import module 'no_such_module_xyz'"),

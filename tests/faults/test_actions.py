@@ -1,0 +1,70 @@
+"""Actions are checked (issue 25, What to build 5): a policy's None or NaN action is an error
+record of its job, not a cell "ok" whose trials all diverged; numeric overflow warnings are
+one line per cell."""
+
+from __future__ import annotations
+
+import json
+
+from faults_helpers import no_traceback
+
+GRID = """name = "acts"
+seed = 7
+experiments = 2
+trials = 2
+steps = 5
+[plant]
+name = "arm"
+[learner]
+name = "policy"
+[reward]
+name = "quadratic"
+[grid]
+learner.policy = ["faultplugins:none_policy", "faultplugins:nan_policy", "builtins:print"]
+"""
+
+
+def test_none_and_nan_actions_of_a_policy_are_error_records(cli, tmp_path):
+    grid = tmp_path / "acts.toml"
+    grid.write_text(GRID)
+    out = tmp_path / "out"
+    res = cli("run", grid, "--out", out, "--workers", "1", "--progress", "none",
+              "--log", "none")
+    assert res.returncode == 1, res.stderr[-3000:]
+    no_traceback(res.stderr)
+    assert ": ok" not in res.stdout, res.stdout
+    index = json.loads((out / "acts" / "index.json").read_text())
+    errors = {c["label"]: json.loads((out / "acts" / c["key"] / "errors.json").read_text())
+              for c in index["cells"]}
+    text = {label: " ".join(r["error"] for r in records) for label, records in errors.items()}
+    assert len(text) == 3, text
+    for label, message in text.items():
+        if "nan_policy" in label:
+            assert "returned a NaN action at trial 0, step 1" in message, message
+        else:
+            assert "returned None at trial 0, step 0" in message, (label, message)
+    # nothing of a failed job is stored as a result
+    assert not any((out / "acts").rglob("*.parquet"))
+
+
+def test_numeric_overflow_warnings_are_one_line_per_cell(cli, tmp_path):
+    """A reward that overflows at every step (in NumPy): one warning line per cell, no
+    multi-line NumPy warnings; the trials are stored as diverged, the cells ok."""
+    grid = tmp_path / "ovf.toml"
+    grid.write_text(GRID.replace('name = "acts"', 'name = "ovf"')
+                    .replace('name = "quadratic"', 'name = "overflow_test"')
+                    .replace('learner.policy = ["faultplugins:none_policy", '
+                             '"faultplugins:nan_policy", "builtins:print"]',
+                             'learner.policy = ["learners.policy:arm_pd", '
+                             '"learners.policy:unicycle_heading"]'))
+    res = cli("run", grid, "--out", tmp_path / "out", "--workers", "2", "--progress", "none",
+              "--log", "none")
+    assert res.returncode == 0, res.stderr[-3000:]
+    lines = [line for line in res.stderr.splitlines() if line.strip()]
+    assert len(lines) == 2, res.stderr
+    for line, policy in zip(lines, ("arm_pd", "unicycle_heading"), strict=True):
+        assert line.startswith("rewardlab: warning: cell learner.policy=learners.policy:"
+                               + policy), line
+        assert "overflow encountered in multiply (" in line, line
+    assert "RuntimeWarning" not in res.stderr
+    assert res.stdout.count(": ok") == 2, res.stdout
