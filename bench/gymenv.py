@@ -33,9 +33,13 @@ What an environment is, following ``bench/run/runner.py`` (the only training loo
 - ``step(a)``: u = ``np.clip(a, low, high)`` (the plant's action bounds, in float64), then
   ``plant.step_events`` (event plants) or ``plant.step``, the reward
   ``ρ(x_k, u_k, x_{k+1}, events)`` and the observation ``plant.observe(x_{k+1})`` (the state
-  itself for plants without ``observe``), as the learner sees them in a grid;
+  itself for plants without ``observe``), as the learner sees them in a grid; an action that
+  is None, not numeric, of another size or NaN raises ``gymnasium.error.InvalidAction``
+  (infinite values are clipped like any other);
 - episodes end by truncation only (``max_episode_steps`` = the grid's ``steps``, a trial; neither
-  task has a terminal state), so ``terminated`` is always False;
+  task has a terminal state), so ``terminated`` is always False; a ``step`` after the grid's
+  ``steps`` without ``reset`` warns once (``gymnasium.logger.warn``), as Gymnasium's own
+  environments do after termination (the vector environment resets such a row instead);
 - ``info``: ``state`` (the plant state x, also where the observation differs), after a step
   also ``reward_components`` (the reward's additive parts: ``components``, or ``terms`` for
   rewards that store none per step) and ``events`` (event plants);
@@ -161,10 +165,36 @@ def _parts(task: Task, x: np.ndarray, u: np.ndarray, x_next: np.ndarray,
     return parts
 
 
-def _step(task: Task, x: np.ndarray, a: Any) -> tuple[np.ndarray, ...]:
-    """One batched step as bench/run/runner.py takes it: clip, plant, reward, observe."""
+def _actions(task: Task, a: Any, rows: int) -> np.ndarray:
+    """The action ``a`` as ``(rows, m)`` float64, or ``InvalidAction`` (None, not numeric, of
+    another size); not yet clipped, NaN not yet checked."""
+    size = task.plant.action_spec.size
+    if a is None:
+        raise gymnasium.error.InvalidAction(
+            f"the action is None; give {size} number(s) per environment (action_space.shape)")
+    try:
+        u = np.asarray(a, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise gymnasium.error.InvalidAction(
+            f"the action {a!r} is not numeric ({err}); give numbers") from None
+    if u.size != rows * size:
+        raise gymnasium.error.InvalidAction(
+            f"the action has shape {u.shape}; expected {rows * size} number(s) "
+            f"(action_space.shape)")
+    return u.reshape(rows, size)
+
+
+def _finite(u: np.ndarray) -> None:
+    """NaN has no place in the plant's bounds (a finite or infinite action is clipped)."""
+    if np.isnan(u).any():
+        raise gymnasium.error.InvalidAction(
+            "the action contains NaN; give numbers (they are clipped to the action space)")
+
+
+def _step(task: Task, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, ...]:
+    """One batched step as bench/run/runner.py takes it: clip, plant, reward, observe
+    (``u``: from :func:`_actions`)."""
     aspec = task.plant.action_spec
-    u = np.asarray(a, dtype=np.float64).reshape(x.shape[0], aspec.size)
     u = np.clip(u, aspec.low_array, aspec.high_array)
     if task.event_names:
         x_next, ev = task.plant.step_events(x, u)
@@ -194,6 +224,8 @@ class RewardlabEnv(gymnasium.Env):
         self.experiment: int | None = None
         self._plant_rng: np.random.Generator | None = None
         self._x: np.ndarray | None = None
+        self._t = 0                   # steps since the last reset
+        self._warned = False          # about steps past the episode's end, once per episode
 
     @property
     def state(self) -> np.ndarray:
@@ -224,12 +256,26 @@ class RewardlabEnv(gymnasium.Env):
             self._start(0)
         if self._x is None or not self.task.continuing:
             self._x = self.task.plant.initial_state([self._plant_rng])
+        self._t, self._warned = 0, False
         return self._observation(self._x), {"state": self._x[0].copy()}
+
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._x is None:
             raise gymnasium.error.ResetNeeded("call reset() before step()")
-        x_next, obs, r, parts, ev = _step(self.task, self._x, action)
+        u = _actions(self.task, action, 1)
+        _finite(u)
+        # The registered time limit is the grid's steps (``make`` keeps a shorter
+        # ``max_episode_steps`` in its wrapper, out of our sight): past them, warn as
+        # Gymnasium's own environments do after the end of an episode.
+        if self._t >= self.task.steps and not self._warned:
+            self._warned = True
+            gymnasium.logger.warn(
+                f"step() called after the episode was truncated (after the grid's "
+                f"{self.task.steps} steps) without reset(); call reset() when truncated = True: "
+                f"what follows is no trial of the grid")
+        x_next, obs, r, parts, ev = _step(self.task, self._x, u)
+        self._t += 1
         self._x = x_next
         info: dict[str, Any] = {"state": x_next[0].copy(),
                                 "reward_components": {k: float(v[0]) for k, v in parts.items()}}
@@ -318,10 +364,11 @@ class RewardlabVectorEnv(VectorEnv):
         if self._x is None:
             raise gymnasium.error.ResetNeeded("call reset() before step()")
         x, N = self._x, self.num_envs
-        u = np.asarray(actions, dtype=np.float64).reshape(N, self.task.plant.action_spec.size)
+        u = _actions(self.task, actions, N)
         reset = self._done.copy()
         stepped = ~reset
         rows = np.flatnonzero(stepped)
+        _finite(u[rows])   # a row being reset ignores its action
         x_next = x.copy()
         r = np.zeros(N)
         parts: dict[str, np.ndarray] = {}

@@ -194,3 +194,47 @@ def test_vector_env_returns_what_sync_vector_env_returns(env_id):
         action = rng.uniform(ours.action_space.low, ours.action_space.high)
         for a, b in zip(ours.step(action), sync.step(action)):
             assert data_equivalence(a, b, exact=True), (a, b)
+
+
+@pytest.mark.parametrize("action", [None, [np.nan], "left", [1.0, 2.0]])
+def test_a_none_nan_text_or_wrong_size_action_is_refused(action):
+    """Gymnasium's InvalidAction, not a NaN observation and reward (issue 25)."""
+    env = gymnasium.make("rewardlab/Arm-quadratic-v0")
+    env.reset(seed=0)
+    with pytest.raises(gymnasium.error.InvalidAction, match="the action"):
+        env.step(action)
+    envs = gymnasium.make_vec("rewardlab/Arm-quadratic-v0", num_envs=2,
+                              vectorization_mode="vector_entry_point")
+    envs.reset(seed=0)
+    with pytest.raises(gymnasium.error.InvalidAction, match="the action"):
+        envs.step(None if action is None else np.array([[0.0], [np.nan]]))
+
+
+def test_finite_and_infinite_actions_are_clipped_to_the_plants_bounds():
+    env = gymnasium.make("rewardlab/Arm-quadratic-v0")
+    clipped = gymnasium.make("rewardlab/Arm-quadratic-v0")
+    for e in (env, clipped):
+        e.reset(seed=3)
+    for big, bound in ((1e6, 10.0), (np.inf, 10.0), (-np.inf, -10.0)):
+        got, want = env.step([big]), clipped.step([bound])
+        assert data_equivalence(got, want, exact=True)
+
+
+def test_a_step_after_truncation_without_reset_warns_once():
+    env = gymnasium.make("rewardlab/Arm-quadratic-v0")   # truncated after the grid's 100 steps
+    env.reset(seed=0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        truncated = [env.step([0.0])[3] for _ in range(100)]
+        assert truncated == [False] * 99 + [True] and not caught
+        env.step([0.0])
+        env.step([0.0])
+    assert len(caught) == 1, [str(w.message) for w in caught]
+    assert ("after the episode was truncated (after the grid's 100 steps) without reset()"
+            in str(caught[0].message))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        env.reset()
+        for _ in range(100):
+            env.step([0.0])
+    assert not caught   # a new episode after reset
