@@ -16,18 +16,20 @@ from collections.abc import Iterator
 @contextlib.contextmanager
 def counted(into: Counter) -> Iterator[None]:
     """Within the block, every ``RuntimeWarning`` is counted in ``into`` by its message (the
-    same warning repeats once per step); other warnings are shown as usual after it."""
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        try:
-            yield
-        finally:
-            for w in caught:
-                if issubclass(w.category, RuntimeWarning):
-                    into[str(w.message)] += 1
-    for w in caught:
-        if not issubclass(w.category, RuntimeWarning):
-            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    same warning repeats once per step: counted, not kept, so a long job holds no list of
+    them); other warnings are shown as usual."""
+    with warnings.catch_warnings():   # restores the filters and showwarning on the way out
+        warnings.simplefilter("always", RuntimeWarning)
+        show = warnings.showwarning
+
+        def count(message, category, filename, lineno, file=None, line=None):  # noqa: ANN001
+            if issubclass(category, RuntimeWarning):
+                into[str(message)] += 1
+            else:
+                show(message, category, filename, lineno, file, line)
+
+        warnings.showwarning = count
+        yield
 
 
 def summary(counts: Counter) -> str:
