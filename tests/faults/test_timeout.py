@@ -7,7 +7,7 @@ import json
 import time
 
 import faultplugins
-from faults_helpers import no_traceback
+from faults_helpers import no_traceback, one_line_error
 
 from bench.run import pool
 from bench.run.executor import _init_worker
@@ -87,3 +87,12 @@ def test_the_default_bound_covers_compilation_and_a_slow_rate():
     assert first > STARTUP_S and between < first
     assert between >= 100 * 200 * 50 / 100.0   # the whole job at 100 steps/s, silent
     assert job_bound(100, 200, 50, override=7.0) == (7.0, 7.0)
+
+
+def test_a_bad_job_timeout_is_one_line_exit_2_nothing_written(cli, tmp_path):
+    out = tmp_path / "out"
+    one_line_error(cli("run", "smoke", "--out", out, "--job-timeout", "0"),
+                   "--job-timeout: must be a finite number above 0")
+    one_line_error(cli("run", "smoke", "--out", out, "--job-timeout", "5", "--executor", "dask"),
+                   "--job-timeout applies to the local executor only")
+    assert not out.exists()
