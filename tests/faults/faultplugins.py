@@ -34,6 +34,15 @@ class ExitReward(Quadratic):
         os._exit(3)
 
 
+class OverflowReward(Quadratic):
+    """The quadratic reward times 1e308 in NumPy (the Python loop): it overflows to -inf at
+    every step, with NumPy's RuntimeWarning each time."""
+
+    def __call__(self, x, u, x_next, events=None):
+        import numpy as np
+        return super().__call__(x, u, x_next, events) * np.float64(1e308) * np.float64(1e308)
+
+
 class RaisingInitLearner(FixedFeedback):
     """Raises in ``__init__`` (a plugin bug only building it can find)."""
 
@@ -53,6 +62,32 @@ class SlowRandom(UniformRandom):
         return super().reset_trial(trial, explore)
 
 
+def reporting_sleeper(reports: int, gap: float) -> int:
+    """A pool job that reports one step every ``gap`` seconds, ``reports`` times: a slow but
+    healthy job, silent for less than its bound at a time although longer in all."""
+    from bench.run import worker
+    for _ in range(reports):
+        time.sleep(gap)
+        worker.report(1)
+    return reports
+
+
+def sleeping_policy(obs):
+    """A policy (``policy = "faultplugins:sleeping_policy"``) whose call never returns in a
+    test's time: a job that hangs."""
+    time.sleep(10000)
+
+
+def none_policy(obs):
+    """A policy that returns nothing (None): a broken contract, not a divergence."""
+
+
+def nan_policy(obs):
+    """A policy whose second row's action, and every action from the third step on, is NaN."""
+    nan_policy.calls = getattr(nan_policy, "calls", 0) + 1
+    return obs[:, :1] * (float("nan") if nan_policy.calls > 2 else 0.0)
+
+
 class HungryLearner(FixedFeedback):
     """Says (through the optional ``memory_bytes``) that it needs a terabyte per experiment."""
 
@@ -62,7 +97,8 @@ class HungryLearner(FixedFeedback):
 
 ENTRY_POINTS = {
     "rewardlab.rewards": {"segv_test": "faultplugins:SegfaultReward",
-                          "exit_test": "faultplugins:ExitReward"},
+                          "exit_test": "faultplugins:ExitReward",
+                          "overflow_test": "faultplugins:OverflowReward"},
     "rewardlab.learners": {"raise_init_test": "faultplugins:RaisingInitLearner",
                            "slow_test": "faultplugins:SlowRandom",
                            "hungry_test": "faultplugins:HungryLearner",
