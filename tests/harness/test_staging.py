@@ -40,8 +40,8 @@ def _files(folder):
 
 def test_staged_seed_files_equal_the_encoded_ones_and_leave_no_temporary_file(tmp_path):
     cell, job = _cell(), Job(0, (0, 1, 2))
-    encoded_dir = store.prepare_cell(tmp_path / "a", cell)
-    staged_dir = store.prepare_cell(tmp_path / "b", cell)
+    encoded_dir, _ = store.prepare_cell(tmp_path / "a", cell)
+    staged_dir, _ = store.prepare_cell(tmp_path / "b", cell)
     plain = execute_job(cell, job, progress=lambda steps: None, keep="none")
     staged = execute_job(cell, job, progress=lambda steps: None, keep="none",
                          stage_in=staged_dir)
@@ -57,7 +57,7 @@ def test_staged_seed_files_equal_the_encoded_ones_and_leave_no_temporary_file(tm
 
 def test_a_full_disk_while_staging_is_the_runs_storage_error(tmp_path, monkeypatch):
     cell = _cell()
-    folder = store.prepare_cell(tmp_path, cell)
+    folder, _ = store.prepare_cell(tmp_path, cell)
 
     def full(self, data):
         raise OSError(errno.ENOSPC, "No space left on device")
