@@ -336,10 +336,12 @@ COMPILE_LOCKS = Path(tempfile.gettempdir()) / "rewardlab-compile-locks"
 
 @contextlib.contextmanager
 def _compiling(name: str) -> Iterator[None]:
-    """Hold a machine-wide lock named after one compiled entry point while it is compiled
-    or loaded. Processes that need the same loop at the same time (a run's pool workers
-    on a cold cache, parallel test workers) would each compile it; with the lock, the first
-    compiles and writes numba's cache, and the others wait and load it from there. Without
+    """Hold a machine-wide lock named after one compiled entry point and numba's cache folder
+    while it is compiled or loaded. Processes that need the same loop at the same time (a
+    run's pool workers on a cold cache, parallel test workers) would each compile it; with the
+    lock, the first compiles and writes numba's cache, and the others wait and load it from
+    there. Processes with different cache folders cannot share a compile, so they do not wait
+    for each other. Without
     POSIX file locks (or a writable temporary folder) every process compiles on its own, as
     numba does."""
     if fcntl is None:
@@ -347,7 +349,8 @@ def _compiling(name: str) -> Iterator[None]:
         return
     try:
         COMPILE_LOCKS.mkdir(exist_ok=True)
-        fd = os.open(COMPILE_LOCKS / f"{hashlib.sha256(name.encode()).hexdigest()[:24]}.lock",
+        where = f"{numba.config.CACHE_DIR}\0{name}".encode()
+        fd = os.open(COMPILE_LOCKS / f"{hashlib.sha256(where).hexdigest()[:24]}.lock",
                      os.O_RDWR | os.O_CREAT, 0o666)
     except OSError:
         yield

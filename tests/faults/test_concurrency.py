@@ -13,11 +13,11 @@ from conftest import ROOT, grid_text
 from faults_helpers import assert_complete, data_files, no_traceback, one_line_error
 
 RUN = ("--workers", "1", "--progress", "none")
-HOLD = """import sys, time
+HOLD = """import select, sys
 from bench.store.lock import locked
 with locked(sys.argv[1], command="test holder"):
     print("held", flush=True)
-    time.sleep(float(sys.argv[2]))
+    select.select([sys.stdin], [], [], float(sys.argv[2]))   # a line on stdin releases it
 """
 
 
@@ -54,25 +54,34 @@ def test_two_runs_at_once(cli, grids, reference, tmp_path):
 
 def test_second_writer_names_the_holder_or_waits(cli, grids, reference, fault_env, tmp_path):
     """Deterministically: while another process holds the grid folder, run exits 2 at once
-    naming its PID and command; with --wait it says so once, waits, then runs."""
+    naming its PID and command; with --wait it says so once, waits, then runs (the holder lets
+    go when the waiting run has said so)."""
     out = tmp_path / "out"
-    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(out / "engel2014"), "20"],
-                              env=fault_env, cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    holder = subprocess.Popen([sys.executable, "-c", HOLD, str(out / "engel2014"), "120"],
+                              env=fault_env, cwd=ROOT, stdin=subprocess.PIPE,
+                              stdout=subprocess.PIPE, text=True)
+    waiting = None
     try:
         assert holder.stdout.readline() == "held\n"
         res = cli("run", grids / "engel.toml", "--out", out, *RUN, timeout=60)
         one_line_error(res, f"results folder {out / 'engel2014'} is in use by PID "
                             f"{holder.pid} ('test holder', since ", "--wait SECONDS")
         assert not (out / "engel2014" / "index.json").exists()
-        res = cli("run", grids / "engel.toml", "--out", out, *RUN, "--wait", "90", timeout=120)
-        assert holder.poll() == 0  # it released the folder before run went on
+        waiting = cli.popen("run", grids / "engel.toml", "--out", out, *RUN, "--wait", "90")
+        said = waiting.stderr.readline()
+        assert holder.poll() is None  # the run said it waits while the folder was still held
+        holder.communicate("go\n", timeout=30)
+        assert holder.returncode == 0
+        _, more = waiting.communicate(timeout=120)
     finally:
-        holder.kill()
-        holder.wait(timeout=10)
-    assert res.returncode == 0, res.stderr
-    lines = res.stderr.strip().splitlines()
+        for p in (holder, waiting):
+            if p is not None:
+                p.kill()
+                p.wait(timeout=10)
+    assert waiting.returncode == 0, said + more
+    lines = (said + more).strip().splitlines()
     assert len(lines) == 1 and f"is in use by PID {holder.pid}" in lines[0] and \
-        "waiting up to 90 s" in lines[0], res.stderr
+        "waiting up to 90 s" in lines[0], said + more
     assert data_files(out) == data_files(reference)
     assert_complete(out)
 

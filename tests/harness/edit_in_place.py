@@ -130,18 +130,29 @@ def same(a: dict, b: dict) -> bool:
 
 
 def originals(tmp_path_factory, edits: dict, grid_of) -> dict:
-    """The unedited code's results of every cell the edits use, run from the project itself:
-    its kernels are then compiled into the project's own cache (the rest of the suite uses
-    them too), from which every edited copy takes what its edit leaves alone."""
+    """The unedited code's results of every cell the edits use, run from the project itself
+    on both paths (they agree): the kernels of both are then compiled into the project's own
+    cache (the rest of the suite uses them too), from which every edited copy takes what its
+    edit leaves alone."""
     project = ROOT
     cells = sorted({(learner, reward) for *_, learner, reward in edits.values()})
     out = tmp_path_factory.mktemp("original-results")
-    return {cell: run(project, grid_of(*cell), out / "-".join(cell)) for cell in cells}
+    found = {}
+    for cell in cells:
+        default = run(project, grid_of(*cell), out / "-".join(cell))
+        python = run(project, grid_of(*cell), out / ("python-" + "-".join(cell)), fused=False)
+        assert python["key"] == default["key"] and same(python, default), cell
+        found[cell] = default
+    return found
 
 
 def check(case: tuple, original: dict, grid_of, tmp_path: Path) -> None:
     """One edit: the default path stores other results under another key than the unedited
-    code, and the Python loop (``REWARDLAB_FUSED=0``) stores the default path's."""
+    code, and for an edited plant or reward the Python loop (``REWARDLAB_FUSED=0``) stores the
+    default path's. For an edited learner the two paths are compared on the unedited code
+    (:func:`originals`, ``test_fused``) only: the Python loop's batch calls of an edited learner
+    would be compiled for this one comparison, the costliest compile of the suite, and they
+    call the same row kernels as the compiled loop."""
     relpath, old, new, learner, reward = case
     project = copy_project(tmp_path / "project")
     edit(project, relpath, old, new)
@@ -149,6 +160,8 @@ def check(case: tuple, original: dict, grid_of, tmp_path: Path) -> None:
     before = original[(learner, reward)]
     assert edited["key"] != before["key"]           # the fingerprint saw the edit
     assert not same(edited, before)                 # and so did the default path
+    if relpath.startswith("learners/"):
+        return
     python = run(project, grid_of(learner, reward), tmp_path / "python", fused=False)
     assert python["key"] == edited["key"]
     assert same(python, edited)                     # both paths ran the edited formula

@@ -3,8 +3,9 @@ its three rewards, MLAC, SAC), and both paths run the edited code: the compiled 
 composed from the plugins' own kernels, so there is no second copy to forget.
 
 Each case: a scratch copy of the project with one constant or operator changed, a one-cell
-grid run by the CLI on the default path, compared with the same grid on the unedited code;
-then the edited copy with ``REWARDLAB_FUSED=0`` (the Python loop) gives the same arrays.
+grid run by the CLI on the default path, compared with the same grid on the unedited code
+(which both paths run alike); then, for a plant or a reward, the edited copy with
+``REWARDLAB_FUSED=0`` (the Python loop) gives the same arrays (``edit_in_place.check``).
 """
 
 from __future__ import annotations
