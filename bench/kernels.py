@@ -341,9 +341,8 @@ def _compiling(name: str) -> Iterator[None]:
     run's pool workers on a cold cache, parallel test workers) would each compile it; with the
     lock, the first compiles and writes numba's cache, and the others wait and load it from
     there. Processes with different cache folders cannot share a compile, so they do not wait
-    for each other. Without
-    POSIX file locks (or a writable temporary folder) every process compiles on its own, as
-    numba does."""
+    for each other. Without POSIX file locks (or a writable temporary folder) every process
+    compiles on its own, as numba does."""
     if fcntl is None:
         yield
         return
