@@ -81,19 +81,6 @@ def assert_complete(root: Path, leftovers: bool = False) -> int:
     return count
 
 
-def verify_command_exists() -> bool:
-    """``rewardlab verify`` (issue "verdicts") is not on this branch yet."""
-    from bench.cli import build_parser
-    parser = build_parser()
-    sub = next(a for a in parser._actions if a.dest == "command")
-    return "verify" in sub.choices
-
-
-verify_missing = pytest.mark.skipif(not verify_command_exists(),
-                                    reason="rewardlab verify is not implemented yet (issue "
-                                           "'verdicts'); the readers check the files meanwhile")
-
-
 def children(pid: int) -> list[int]:
     out = []
     for task in Path(f"/proc/{pid}/task").glob("*/children"):

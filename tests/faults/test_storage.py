@@ -17,7 +17,6 @@ from faults_helpers import (
     resize_tmpfs,
     snapshot,
     tmpfs,
-    verify_missing,
 )
 
 RUN = ("--workers", "2", "--progress", "none")
@@ -49,7 +48,8 @@ def test_file_size_limit_then_rerun(cli, grids, reference, tmp_path):
 
 def test_full_disk_then_rerun(cli, grids, reference, tmp_path):
     """A tmpfs too small for the grid: one line within 60 s, every file under its final name
-    complete; the same folder with space again completes, equal to an undisturbed run."""
+    complete; the same folder with space again completes, equal to an undisturbed run, and
+    ``verify`` finds no damaged file in it."""
     with tmpfs(tmp_path / "disk", "160k") as disk:
         start = time.monotonic()
         res = cli("run", grids / "engel.toml", "--out", disk, *RUN, timeout=60)
@@ -61,14 +61,6 @@ def test_full_disk_then_rerun(cli, grids, reference, tmp_path):
         assert res.returncode == 0 and res.stderr == "", res.stderr
         assert data_files(disk) == data_files(reference)
         assert_complete(disk)
-
-
-@verify_missing
-def test_verify_finds_no_damaged_file_after_a_full_disk(cli, grids, tmp_path):
-    with tmpfs(tmp_path / "disk", "160k") as disk:
-        cli("run", grids / "engel.toml", "--out", disk, *RUN, timeout=60)
-        resize_tmpfs(disk, "64m")
-        assert cli("run", grids / "engel.toml", "--out", disk, *RUN).returncode == 0
         res = cli("verify", disk)
         assert res.returncode == 0, res.stdout + res.stderr
 
