@@ -18,9 +18,11 @@ import os
 import signal
 import sys
 import threading
+from collections import Counter
 from pathlib import Path
 
 from bench.errors import PluginError, RewardlabError
+from bench.run import numeric
 
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130   # 128 + SIGINT
@@ -325,6 +327,15 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 
 def cmd_claims(args: argparse.Namespace) -> int:
+    counts: dict[str, Counter] = {}
+    with numeric.by_subject(counts):
+        status = _claims(args)
+    for line in numeric.reader_lines(counts):
+        print(line, file=sys.stderr)
+    return status
+
+
+def _claims(args: argparse.Namespace) -> int:
     from bench.claims import engine as claims  # lazy: see the module docstring
     results = Path(args.results)
     path = Path(args.claims_file) if args.claims_file else None

@@ -32,8 +32,9 @@ from matplotlib.ticker import MaxNLocator
 from bench.claims import metrics, stats
 from bench.errors import ResultsError
 from bench.plan.seeding import Role, generator
+from bench.run import numeric
 from bench.store import results as store
-from reports.plotting import plt, save
+from reports.plotting import drawable, plt, save
 
 N_RESAMPLES = 2000  # per trial of a learning curve: a band for the eye, not a claim
 
@@ -125,8 +126,11 @@ def load_cell(folder: Path, label: str) -> CellSummary:
 
 def load_cells(results: Path, grid: str, seed: int | None = None) -> list[CellSummary]:
     """The cells of ``grid`` as last run (or as last run under base seed ``seed``)."""
-    return [load_cell(store.grid_dir(results, grid) / e["key"], e["label"])
-            for e in store.read_index(results, grid, seed)]
+    cells = []
+    for e in store.read_index(results, grid, seed):
+        with numeric.about(f"cell {e['label']}"):
+            cells.append(load_cell(store.grid_dir(results, grid) / e["key"], e["label"]))
+    return cells
 
 
 # ---------------------------------------------------------------- statistics
@@ -205,23 +209,25 @@ def step_response_rows(cell: CellSummary) -> dict[str, tuple[float, float, float
     ok = ~cell.diverged
     phi = cell.final_states[ok, :, 0]
     target = _target(cell)[0]
-    sr = metrics.step_response_metrics(phi, float(phi[0, 0]), target, cell.dt)
-    values = {"rise_time": sr.rise_time, "settling_time": sr.settling_time,
-              "overshoot": sr.overshoot, "reach_time": sr.reach_time,
-              "steady_state_error": metrics.steady_state_error(phi, target,
-                                                               last=min(25, phi.shape[1]))}
-    rng = cell_rng(cell)
-    return {k: mean_ci(v, rng) for k, v in values.items()}
+    with numeric.about(subject(cell)):
+        sr = metrics.step_response_metrics(phi, float(phi[0, 0]), target, cell.dt)
+        values = {"rise_time": sr.rise_time, "settling_time": sr.settling_time,
+                  "overshoot": sr.overshoot, "reach_time": sr.reach_time,
+                  "steady_state_error": metrics.steady_state_error(phi, target,
+                                                                   last=min(25, phi.shape[1]))}
+        rng = cell_rng(cell)
+        return {k: mean_ci(v, rng) for k, v in values.items()}
 
 
 def final_rows(cell: CellSummary) -> dict[str, tuple[float, float, float, int]]:
     """The final trial's return, discounted return and event counts: mean [95 % CI]."""
     ok = ~cell.diverged
     rng = cell_rng(cell)
-    out = {"return": mean_ci(cell.returns[ok, -1], rng),
-           "discounted return": mean_ci(cell.discounted[ok, -1], rng)}
-    for name, v in cell.events.items():
-        out[f"{name} events"] = mean_ci(v[ok, -1], rng)
+    with numeric.about(subject(cell)):
+        out = {"return": mean_ci(cell.returns[ok, -1], rng),
+               "discounted return": mean_ci(cell.discounted[ok, -1], rng)}
+        for name, v in cell.events.items():
+            out[f"{name} events"] = mean_ci(v[ok, -1], rng)
     return out
 
 
@@ -238,7 +244,8 @@ def learning_curves(cells: list[CellSummary], path: Path) -> str:
     """Every cell's learning curve on one plot (the overview)."""
     fig, ax = plt.subplots(figsize=(9, 4.4))
     for i, cell in enumerate(cells):
-        mean, lo, hi = learning_band(cell)
+        with numeric.about(subject(cell)):
+            mean, lo, hi = (drawable(a) for a in learning_band(cell))
         t = np.arange(1, len(mean) + 1)
         ax.fill_between(t, lo, hi, color=f"C{i % 10}", alpha=0.18, lw=0)
         ax.plot(t, mean, color=f"C{i % 10}", lw=1.5, marker="o" if len(t) < 12 else None,
@@ -259,7 +266,7 @@ def _plane(ax: Any, cell: CellSummary, ok: np.ndarray) -> None:
     names, units = cell.info["state_names"], cell.info["state_units"]
     wrap = list(cell.info.get("state_wrap", [False, False]))[:2]
     segments, colours = [], []
-    final = cell.final_states[ok]
+    final = drawable(cell.final_states[ok])
     for i, row in enumerate(final):
         # a wrapped angle jumps by 2π at ±π: break the line there instead of crossing the plot
         jump = np.zeros(len(row) - 1, dtype=bool)
@@ -299,8 +306,18 @@ def _lines(ax: Any, x: np.ndarray, rows: np.ndarray, step: bool = False) -> None
     ax.autoscale_view()
 
 
+def subject(cell: CellSummary) -> str:
+    """How a warning about ``cell`` names it (:func:`bench.run.numeric.about`)."""
+    return f"cell {cell.label}"
+
+
 def cell_figure(cell: CellSummary, path: Path) -> str:
     """One cell: learning curve, reward parts and events per trial, final-trial responses."""
+    with numeric.about(subject(cell)):
+        return _cell_figure(cell, path)
+
+
+def _cell_figure(cell: CellSummary, path: Path) -> str:
     names, units = cell.info["state_names"], cell.info["state_units"]
     anames, aunits = cell.info["action_names"], cell.info["action_units"]
     shown = list(range(min(3, len(names))))
@@ -310,7 +327,7 @@ def cell_figure(cell: CellSummary, path: Path) -> str:
     E = int(ok.sum())
     trials = np.arange(1, cell.trials + 1)
     # learning curve
-    mean, lo, hi = learning_band(cell)
+    mean, lo, hi = (drawable(a) for a in learning_band(cell))
     ax = axes[0][0]
     ax.fill_between(trials, lo, hi, color="C0", alpha=0.25, lw=0, label="95 % bootstrap band")
     ax.plot(trials, mean, color="C0", lw=1.5, marker="o" if cell.trials < 12 else None, ms=3,
@@ -322,8 +339,9 @@ def cell_figure(cell: CellSummary, path: Path) -> str:
     # reward parts and events per trial
     ax = axes[0][1]
     for i, (name, v) in enumerate(cell.parts.items()):
-        ax.plot(trials, v[ok].mean(axis=0), color=f"C{i}", lw=1.2, label=f"part {name}")
-    total = cell.returns[ok].mean(axis=0)
+        ax.plot(trials, drawable(v[ok].mean(axis=0)), color=f"C{i}", lw=1.2,
+                label=f"part {name}")
+    total = drawable(cell.returns[ok].mean(axis=0))
     ax.plot(trials, total, color="k", lw=1, ls="--", label="reward (sum of the parts)")
     ax.set_xlabel("trial")
     ax.set_ylabel("sum over the trial (mean over experiments)")
@@ -331,7 +349,7 @@ def cell_figure(cell: CellSummary, path: Path) -> str:
     if cell.events:
         tw = ax.twinx()
         for i, (name, v) in enumerate(cell.events.items()):
-            tw.plot(trials, v[ok].mean(axis=0), color=f"C{i + 5}", lw=1, ls=":",
+            tw.plot(trials, drawable(v[ok].mean(axis=0)), color=f"C{i + 5}", lw=1, ls=":",
                     label=f"{name} events (right axis)")
         tw.set_ylabel("events per trial")
         tw.legend(fontsize=7, loc="lower right")
@@ -345,7 +363,8 @@ def cell_figure(cell: CellSummary, path: Path) -> str:
     # final trial: states and actions against time
     t = np.arange(cell.steps + 1) * cell.dt
     target = _target(cell)
-    final = cell.final_states[ok]
+    final = drawable(cell.final_states[ok])
+    actions = drawable(cell.final_actions[ok])
     median = None
     if E:
         end = np.nanmean(np.abs(final[:, -min(25, final.shape[1]):, shown[0]]
@@ -365,9 +384,9 @@ def cell_figure(cell: CellSummary, path: Path) -> str:
         ax.legend(fontsize=7)
     ax = axes[1][len(shown)]
     for i, (name, unit) in enumerate(zip(anames, aunits)):
-        _lines(ax, t, cell.final_actions[ok][:, :, i], step=True)
+        _lines(ax, t, actions[:, :, i], step=True)
         if median is not None:
-            ax.stairs(cell.final_actions[ok][median, :, i], t, color="C3", lw=1.5,
+            ax.stairs(actions[median, :, i], t, color="C3", lw=1.5,
                       baseline=None, zorder=3, label=f"{name} [{unit}], median experiment")
     ax.set_xlabel("time in the final trial [s]")
     ax.set_ylabel("applied action")

@@ -7,11 +7,25 @@ from pathlib import Path
 from typing import Any
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-__all__ = ["plt", "save"]
+__all__ = ["plt", "save", "drawable"]
+
+# matplotlib's autoscaling and tick placement subtract and pad the data limits: a span near
+# float64's maximum overflows there (an error, not a warning). Values beyond this bound are
+# left out of a figure like the non-finite ones; the tables still show them.
+PLOT_LIMIT = 1e300
+
+
+def drawable(values: Any) -> np.ndarray:
+    """``values`` as float64 with what a figure cannot draw (beyond :data:`PLOT_LIMIT`, inf)
+    as NaN, which matplotlib leaves out."""
+    a = np.asarray(values, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        return np.where(np.abs(a) <= PLOT_LIMIT, a, np.nan)
 
 
 def save(fig: Any, path: Path, rect: tuple[float, float, float, float] | None = None) -> None:

@@ -24,7 +24,9 @@ import base64
 import dataclasses
 import html
 import json
+import sys
 import time
+from collections import Counter
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -35,6 +37,7 @@ from typing import Any
 from bench.claims import engine as claims  # noqa: E402 - kept with the section that uses it
 from bench.errors import ResultsError
 from bench.plan import catalog
+from bench.run import numeric
 from bench.store import atomic
 from bench.store import results as store
 from reports import cells as cell_sections
@@ -204,8 +207,10 @@ def build(results: Path, paper: str | None = None, out: Path | None = None,
                                     dir=final.parent))
     except OSError as err:
         raise atomic.storage_error(err, final) or err from None
+    counts: dict[str, Counter] = {}
     try:
-        res = _build(results, paper, tmp, grid)
+        with numeric.by_subject(counts):
+            res = _build(results, paper, tmp, grid)
         final.mkdir(parents=True, exist_ok=True)
         names = sorted(p.name for p in tmp.iterdir())
         last = ("report.md", "claims.json", "report.html")
@@ -218,6 +223,8 @@ def build(results: Path, paper: str | None = None, out: Path | None = None,
         raise
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+    for line in numeric.reader_lines(counts):
+        print(line, file=sys.stderr)
     res["out"] = final
     return res
 

@@ -56,6 +56,7 @@ from bench.claims.verdicts import INCONCLUSIVE, RECORDABLE, Part, across_seeds, 
 from bench.errors import ResultsError, RewardlabError, did_you_mean
 from bench.plan import catalog
 from bench.plan.seeding import Role, generator
+from bench.run import numeric
 from bench.store import atomic, meta
 from bench.store import results as store
 
@@ -399,7 +400,8 @@ def evaluate(claims: ClaimsFile, cells: list[paper_mod.Cell], seed: int | None =
         ctx = Context(cells=cells, paper=claims.module, reading=reading or claims.reading,
                       rng=_rng(claim, base), n_resamples=n_resamples)
         try:
-            outcome = claims.kind(claim.kind)(claim, ctx)
+            with numeric.about(f"claim {claim.id}"):
+                outcome = claims.kind(claim.kind)(claim, ctx)
         except RewardlabError as err:
             out.append(Verdict(claim, seed, [], INCONCLUSIVE, None, paper="–",
                                warning=warning, error=f"not evaluated: {err}"))

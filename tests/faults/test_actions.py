@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 
+from conftest import grid_text
 from faults_helpers import no_traceback
 
 GRID = """name = "acts"
@@ -68,3 +69,31 @@ def test_numeric_overflow_warnings_are_one_line_per_cell(cli, tmp_path):
         assert "overflow encountered in multiply (" in line, line
     assert "RuntimeWarning" not in res.stderr
     assert res.stdout.count(": ok") == 2, res.stdout
+
+
+def test_readers_fold_numeric_warnings_into_one_line_per_cell(cli, tmp_path):
+    """The issue's ``reward.q = [1e308, 1e308]``: every trial diverges (stored as such, no
+    warning in ``run``); ``report`` (the paper's figures too) and ``claims`` then summarise
+    cells with no experiment left: at most one warning line per cell, naming it, and no
+    NumPy warning text or traceback."""
+    grid = tmp_path / "engel2014.toml"
+    grid.write_text(grid_text(rewards='["quadratic", "sqrt"]').replace(
+        '[reward]\nname = "quadratic"\n', '[reward]\nname = "quadratic"\nq = [1e308, 1e308]\n'))
+    out = tmp_path / "out"
+    res = cli("run", grid, "--out", out, "--workers", "1", "--progress", "none", "--log", "none")
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert res.stderr == "", res.stderr
+    report = cli("report", out, "-o", tmp_path / "report")
+    claims = cli("claims", "engel2014", "--results", out, "--grid", "engel2014", "--seed", "7")
+    for res in (report, claims):
+        assert res.returncode == 0, res.stderr[-3000:]
+        no_traceback(res.stderr)
+        assert "RuntimeWarning" not in res.stderr and "  " not in res.stderr, res.stderr
+    lines = report.stderr.splitlines()
+    assert len(lines) == 2, report.stderr
+    for line, reward in zip(lines, ("quadratic", "sqrt"), strict=True):
+        assert line.startswith(f"rewardlab: warning: cell reward.name={reward}: numeric "
+                               "warnings while summarising it (Mean of empty slice ("), line
+        assert "no experiment is left once the diverged ones are set aside" in line, line
+    assert (tmp_path / "report" / "fig3_8_step_responses.png").stat().st_size > 0
+    assert len(claims.stderr.splitlines()) <= 2, claims.stderr

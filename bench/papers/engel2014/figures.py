@@ -30,6 +30,18 @@ def _time(traj: Trajectories) -> np.ndarray:
     return np.arange(traj.info["steps"] + 1) * traj.info["dt"]
 
 
+NONE_LEFT = "every experiment diverged: nothing to draw"
+
+
+def _nothing(path: Path, caption: str) -> str:
+    """A figure of one reward cell none of whose experiments is left to draw."""
+    fig, ax = plt.subplots(figsize=(7, 2.5))
+    ax.text(0.5, 0.5, NONE_LEFT, ha="center", va="center", transform=ax.transAxes)
+    ax.axis("off")
+    _save(fig, path)
+    return f"{caption} ({NONE_LEFT}.)"
+
+
 def step_responses(cells: dict[str, Trajectories], target: float, path: Path) -> str:
     """Figs. 3 and 8: the final greedy step response per reward, median experiment (by
     steady-state error) with the band of the middle 50 % of experiments."""
@@ -37,6 +49,11 @@ def step_responses(cells: dict[str, Trajectories], target: float, path: Path) ->
                              squeeze=False)
     for ax, (name, traj) in zip(axes[0], cells.items()):
         ok = ~traj.diverged
+        if not ok.any():
+            ax.text(0.5, 0.5, NONE_LEFT, ha="center", va="center", transform=ax.transAxes,
+                    fontsize=8)
+            ax.set_title(name)
+            continue
         phi = _unwrapped_phi(traj)[ok]
         t = _time(traj)
         sse = response.steady_state_error(traj.states[ok, -1, :, 0], target)
@@ -64,6 +81,8 @@ def learning_curves(cells: dict[str, Trajectories], rng: np.random.Generator, pa
     fig, ax = plt.subplots(figsize=(8, 4.2))
     for name, traj in cells.items():
         ok = ~traj.diverged
+        if not ok.any():
+            continue
         returns = traj.returns[ok]
         t_t = traj.info["steps"] * traj.info["dt"]
         curve = metrics.learning_curve(returns)
@@ -106,6 +125,9 @@ def cumulative_parts(traj: Trajectories, target: float, gamma: float, path: Path
     """Figs. 4 and 5: step responses of two policies (largest and smallest steady-state error)
     and the position/velocity parts of their cumulative reward, undiscounted and discounted."""
     ok = np.flatnonzero(~traj.diverged)
+    if not ok.size:
+        return _nothing(path, "Figs. 4 and 5: two final greedy step responses of the "
+                              "quadratic reward and their cumulative reward")
     sse = response.steady_state_error(traj.states[ok, -1, :, 0], target)
     picks = {"policy 1 (largest SSE)": ok[int(np.argmax(sse))],
              "policy 2 (smallest SSE)": ok[int(np.argmin(sse))]}
@@ -150,6 +172,9 @@ def normalised_discounted_rewards(traj: Trajectories, target: float, q: tuple[fl
     """Fig. 6: the discounted cumulative reward of the three reward functions along one step
     response (the quadratic reward's median experiment), each normalised to [0, 1]."""
     ok = np.flatnonzero(~traj.diverged)
+    if not ok.size:
+        return _nothing(path, "Fig. 6: the normalised discounted cumulative reward along the "
+                              "quadratic reward's median step response")
     sse = response.steady_state_error(traj.states[ok, -1, :, 0], target)
     row = ok[int(np.argsort(sse)[len(sse) // 2])]
     x_next = traj.states[row, -1, 1:]
