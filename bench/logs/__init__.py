@@ -1,4 +1,4 @@
-"""Viewer logs of every trajectory: a Rerun recording and an MCAP file per job.
+"""Viewer logs of every trajectory: a Rerun recording and an MCAP file per block of seeds.
 
 The orchestrator is :mod:`bench.logs.grid_logs` (what is written when, and how a run keeps
 the files in step with the Parquet files); the names and places of the files are
@@ -8,6 +8,7 @@ the files in step with the Parquet files); the names and places of the files are
 """
 
 from bench.logs.files import (
+    BLOCK,
     COMPANIONS,
     FORMATS,
     MODES,
@@ -21,6 +22,7 @@ from bench.logs.files import (
     log_files,
     mcap_complete,
     pause_point,
+    pieces,
     runs,
 )
 
@@ -36,6 +38,7 @@ def __getattr__(name: str):
         return getattr(grid_logs, name)
     raise AttributeError(f"module 'bench.logs' has no attribute {name!r}")
 
-__all__ = ["COMPANIONS", "FORMATS", "MODES", "NAME_RE", "PAUSE_ENV", "GridLogs", "JobContext",
-           "Options", "check_mcap", "companion", "complete", "file_name", "log_dir",
-           "log_files", "mcap_complete", "pause_point", "runs", "write_files"]
+__all__ = ["BLOCK", "COMPANIONS", "FORMATS", "MODES", "NAME_RE", "PAUSE_ENV", "GridLogs",
+           "JobContext", "Options", "check_mcap", "companion", "complete", "file_name",
+           "log_dir", "log_files", "mcap_complete", "pause_point", "pieces", "runs",
+           "write_files"]

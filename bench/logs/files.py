@@ -83,6 +83,24 @@ def companions_of(path: Path, fmt: str) -> list[Path]:
     return [path.with_name(stem + suffix) for suffix in COMPANIONS.get(fmt, ())]
 
 
+BLOCK = 25
+"""Seeds per block of log files: no file's range crosses a multiple of ``BLOCK``, so which
+files hold a cell's seeds follows from the seeds alone (:func:`pieces`), not from how a run
+split them into jobs (which depends on ``--workers``)."""
+
+
+def pieces(seeds: Iterable[int]) -> list[list[int]]:
+    """The seed ranges of the files that hold ``seeds``: the maximal runs of consecutive seeds
+    within each block of :data:`BLOCK` seeds, in order."""
+    out: list[list[int]] = []
+    for s in sorted(set(int(s) for s in seeds)):
+        if out and s == out[-1][-1] + 1 and s % BLOCK:
+            out[-1].append(s)
+        else:
+            out.append([s])
+    return out
+
+
 def runs(seeds: Iterable[int]) -> list[list[int]]:
     """Maximal runs of consecutive integers, in order."""
     out: list[list[int]] = []

@@ -1,5 +1,5 @@
-"""The viewer logs of a run: a Rerun recording and an MCAP file per job, kept in step with the
-Parquet files.
+"""The viewer logs of a run: a Rerun recording and an MCAP file per block of seeds, kept in
+step with the Parquet files.
 
 ::
 
@@ -33,23 +33,29 @@ several GB: ``--log final`` (the last trial, every learning curve) is the mode f
 ``--no-rerun`` / ``--no-mcap`` drop one format.
 
 Naming and coverage. A file ``seeds-A-B.<ext>`` holds exactly the seeds A … B (a contiguous
-range) of its cell; for each format, every stored seed is in at most one file. A job writes one
-file per maximal run of consecutive seeds in its chunk, so a fresh run has one file per job and
-the same chunks give the same names. At the start of every run (:meth:`GridLogs.prepare`), for
-each cell and format:
+range) of its cell; for each format, every stored seed is in at most one file. The files are
+the pieces of the cell's stored seeds (:func:`bench.logs.files.pieces`): the maximal runs of
+consecutive seeds within each block of :data:`bench.logs.files.BLOCK` seeds. So the names are
+a function of the stored seeds alone: a run with another ``--workers`` (other jobs), a resume
+and a fresh run give the same files. A piece whose seeds all come from one job is written from
+that job's arrays; one that spans jobs (or holds seeds stored earlier) is written from Parquet
+once its last seed is stored. At the start of every run (:meth:`GridLogs.prepare`), for each
+cell and format:
 
 1. temporary files are deleted;
 2. a file is stale, and deleted, when its range holds a seed that this run recomputes (missing,
    or every seed with ``--force``), a seed that is not stored, or a seed of another file (or
    its name does not parse), or when it does not match its entry in the cell's
    ``manifest.json`` (damaged, or never recorded). This holds whatever the options: a file
-   never shows data that the Parquet files no longer hold;
-3. with the format enabled: a stale file that held recomputed seeds is rewritten under its old
-   name once all of its recomputed seeds are stored again (its other seeds are read back from
-   Parquet), so a resume of a deleted seed keeps ``seeds-000000-000024``; the recomputed seeds
-   outside such files go into the jobs' own files; stored seeds that no file covers otherwise
-   (a killed write, a failed job, an earlier ``--log none``) are written from Parquet right
-   away, one file per run of consecutive seeds.
+   never shows data that the Parquet files no longer hold. With the format enabled, a file
+   is also stale when its range is not a piece of the seeds stored once the run's jobs are
+   (written by an older version, or a block that grows by new seeds);
+3. with the format enabled: the pieces that hold a seed this run computes are written once
+   all of their seeds are stored (so a resume of a deleted seed rewrites
+   ``seeds-000000-000024`` under that name); stored seeds that no file covers otherwise (a
+   killed write, an earlier ``--log none``) are written from Parquet right away. After the
+   last job (:meth:`GridLogs.finish`), a piece still waiting for a seed whose job failed is
+   written with the seeds that are stored; the next run rewrites it whole.
 
 Companions: a format's writer may write files beside each of its files, for the same seeds,
 named ``seeds-A-B<suffix>`` with a suffix of :data:`COMPANIONS` (the MCAP writer: the Foxglove
@@ -85,7 +91,7 @@ from bench.logs.files import (
     log_dir,
     log_files,
     mcap_complete,
-    runs,
+    pieces,
 )
 from bench.logs.isolated import RrdWriter, rrd_complete
 from bench.plan.grid import ResolvedCell
@@ -129,13 +135,14 @@ def check_mcap(path: Path) -> None:
 
 def write_files(folder: Path, cell: ResolvedCell, traj: Trajectories, fmt: str, mode: str,
                 versions: dict[str, str], write: Any = None) -> list[Path]:
-    """Write ``traj``'s seeds as one file per run of consecutive seeds; returns the paths.
-    ``write(tmp, traj, ctx)`` replaces the format's writer (the Rerun child process)."""
+    """Write ``traj``'s seeds as one file per piece (:func:`bench.logs.files.pieces`); returns
+    the paths. ``write(tmp, traj, ctx)`` replaces the format's writer (the Rerun child
+    process)."""
     write = write or _writer(fmt)
     check = check_mcap if fmt == "mcap" else _check_rrd_cheap
     position = {int(s): i for i, s in enumerate(traj.seeds)}
     paths = []
-    for run in runs(traj.seeds):
+    for run in pieces(traj.seeds):
         part = traj if len(run) == len(traj.seeds) and [int(s) for s in traj.seeds] == run \
             else traj.select([position[s] for s in run])
         ctx = JobContext.of(cell, run[0], run[-1], mode, versions)
@@ -165,7 +172,7 @@ def _warn(what: str, err: BaseException) -> None:
 
 @dataclass
 class _Pending:
-    """A stale file's seeds, rewritten under its old name once ``waiting`` are stored."""
+    """A file to write (``seeds``: one piece) once the seeds ``waiting`` are stored."""
 
     seeds: set[int]
     waiting: set[int]
@@ -193,15 +200,17 @@ class GridLogs:
 
     def _scan(self, i: int, folder: Path, fmt: str, stored: set[int], redo: set[int]
               ) -> tuple[list[Path], list[_Pending], set[int]]:
-        """(stale files, pending rewrites, orphan seeds) of one cell and format; reads only."""
+        """(stale files, pending files, orphan seeds) of one cell and format; reads only."""
         files = log_files(folder, fmt)
         seen: dict[int, int] = {}
         for rng in files.values():
             for s in rng or ():
                 seen[s] = seen.get(s, 0) + 1
         enabled = fmt in self.options.formats
+        # the files of the seeds stored once this run's jobs are: a file of any other range
+        # (an earlier run's split, a block that has grown) is rewritten as these
+        wanted = {tuple(p) for p in pieces(stored | redo)}
         covered: set[int] = set()
-        pending: list[_Pending] = []
         mains = {p.name for p in files}
         stale: list[Path] = [c for suffix in COMPANIONS.get(fmt, ())
                              for c in sorted(log_dir(folder).glob(f"seeds-*{suffix}"))
@@ -211,6 +220,8 @@ class GridLogs:
             seeds = set(rng or ())
             bad = (rng is None or bool(seeds & redo) or not seeds <= stored
                    or any(seen[s] > 1 for s in seeds))
+            if not bad and enabled and tuple(rng) not in wanted:
+                bad = True  # these seeds belong in other files: rewrite them
             if not bad and not complete(path, fmt):
                 bad = True  # cut short under its final name: rewrite it from Parquet
             if not bad and any(store.check_file(folder, f, manifest) is not None
@@ -220,13 +231,12 @@ class GridLogs:
                 covered |= seeds
                 continue
             stale += [path, *(c for c in companions_of(path, fmt) if c.exists())]
-            if enabled and seeds & redo:
-                pending.append(_Pending(seeds={s for s in seeds if s in stored or s in redo},
-                                        waiting=seeds & redo))
         if not enabled:
             return stale, [], set()
-        held = set().union(*(p.seeds for p in pending)) if pending else set()
-        return stale, pending, stored - redo - covered - held
+        pending = [_Pending(seeds=set(p), waiting=set(p) & redo)
+                   for p in pieces(stored | redo) if set(p) & redo]
+        held = set().union(*(p.seeds for p in pending))
+        return stale, pending, stored - covered - held
 
     def needs_work(self) -> bool:
         """Whether :meth:`prepare` would delete or write a file (nothing is changed)."""
@@ -294,7 +304,7 @@ class GridLogs:
                 {"seeds": seeds, "log": fmt, "error": f"{type(err).__name__}: {err}"})
 
     def _from_parquet(self, i: int, folder: Path, fmt: str, seeds: Iterable[int]) -> None:
-        for run in runs(seeds):
+        for run in pieces(seeds):
             try:
                 traj = store.load_trajectories(folder, run)
             except Exception as err:  # noqa: BLE001 - a log must never lose the results
@@ -327,7 +337,19 @@ class GridLogs:
                 self._write(i, folder, rows(own), fmt)
             for p in complete_:
                 pending.remove(p)
-                if p.seeds <= done:  # e.g. --force with the same chunks: all in memory
+                if p.seeds <= done:  # the piece lies within this job: all in memory
                     self._write(i, folder, rows(p.seeds), fmt)
-                else:
+                else:  # its other seeds came from other jobs (or earlier runs)
                     self._from_parquet(i, folder, fmt, p.seeds)
+
+    def finish(self) -> None:
+        """After the last job (not after an interruption): the files still waiting for a seed
+        whose job failed get the seeds that are stored (the next run, which computes that
+        seed again, rewrites them as the whole piece)."""
+        for (i, fmt), pending in self.pending.items():
+            folder = self._folder(i)
+            stored = store.completed_seeds(folder, check=False)
+            for p in pending:
+                if p.seeds & stored:
+                    self._from_parquet(i, folder, fmt, p.seeds & stored)
+            pending.clear()

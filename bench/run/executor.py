@@ -341,6 +341,7 @@ def _run_locked(grid: Grid, out: Path, cells: list[ResolvedCell], missing: dict[
                                          _kept(log_options),
                                          [store.cell_dir(out, c) for c in cells], workers_ready,
                                          job_timeout)
+        job_logs.finish()  # the logs of seeds whose neighbours' jobs failed
     finally:
         bar.close()
         job_logs.close()

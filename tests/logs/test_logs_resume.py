@@ -8,6 +8,7 @@ import shutil
 import pytest
 from logs_helpers import arm_mcap_messages, log_files, read_mcap, rerun_cli, rewardlab, seed_range
 
+from bench.logs.files import BLOCK, pieces
 from bench.store import results as store
 
 
@@ -56,15 +57,34 @@ def test_a_recomputed_seed_rewrites_the_file_that_held_it(results):
     coverage_is_exact(results)
 
 
-def test_new_seeds_get_their_own_files_and_force_keeps_the_names(results, tmp_path):
-    run(results, "--workers", "1", "--experiments", "6")
-    cell = results / "smoke" / store.read_index(results, "smoke")[0]["key"]
-    assert names(cell, "mcap") == ["seeds-000000-000003.mcap", "seeds-000004-000005.mcap"]
+def test_file_names_follow_the_seeds_not_the_jobs(results, tmp_path):
+    """Issue 25: the names (and the MCAP bytes) of a resume with another --workers are those
+    of a fresh run with any --workers: one file per block of seeds, whatever the jobs were
+    (a fresh --workers 2 run splits some cells into several jobs)."""
+    fresh = tmp_path / "fresh"
+    run(fresh, "--workers", "2", "--experiments", "8")
+    run(results, "--workers", "2", "--experiments", "8")   # 4 new seeds, other chunks
+    for c in store.read_index(results, "smoke"):
+        for out in (fresh, results):
+            cell = out / "smoke" / c["key"]
+            assert names(cell, "mcap") == ["seeds-000000-000007.mcap"], cell
+            assert names(cell, "rrd") == ["seeds-000000-000007.rrd"], cell
+        mcap = "logs/seeds-000000-000007.mcap"
+        assert (results / "smoke" / c["key"] / mcap).read_bytes() == \
+            (fresh / "smoke" / c["key"] / mcap).read_bytes()
     coverage_is_exact(results)
+    cell = results / "smoke" / store.read_index(results, "smoke")[0]["key"]
     before = {p.name: p.read_bytes() for p in (cell / "logs").glob("*.mcap")}
-    run(results, "--workers", "2", "--experiments", "6", "--force")  # other chunks
+    run(results, "--workers", "1", "--experiments", "8", "--force")  # other chunks again
     assert {p.name: p.read_bytes() for p in (cell / "logs").glob("*.mcap")} == before
     coverage_is_exact(results)
+
+
+def test_pieces_are_runs_of_stored_seeds_within_blocks():
+    seeds = [s for s in range(2 * BLOCK + 3) if s not in (3, BLOCK + 1)]
+    assert pieces(seeds) == [[0, 1, 2], list(range(4, BLOCK)), [BLOCK],
+                             list(range(BLOCK + 2, 2 * BLOCK)),
+                             list(range(2 * BLOCK, 2 * BLOCK + 3))]
 
 
 def test_log_none_removes_stale_files_and_a_later_run_completes_them(results):
