@@ -121,7 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--job-timeout", type=_positive_seconds, default=None, metavar="SECONDS",
                    help="stop a job (an error record of its cell) after SECONDS without "
                         "progress, compilation included (default: from the job's size, "
-                        "never less than 15 minutes; local executor)")
+                        "never less than 15 minutes; either executor)")
     r.add_argument("--memory-limit", default=None, metavar="SIZE",
                    help="refuse jobs estimated to need more memory, e.g. 8GiB (default: "
                         "$REWARDLAB_MEMORY_LIMIT, else 80%% of the RAM)")

@@ -193,9 +193,6 @@ def run_grid(grid: Grid, out: Path, workers: int | None = None, force: bool = Fa
     if executor not in ("local", "dask"):
         raise RewardlabError(f"unknown executor '{executor}'", "use local or dask")
     check_out(out)
-    if executor == "dask" and job_timeout is not None:
-        raise RewardlabError("--job-timeout applies to the local executor only",
-                             "leave it out with --executor dask, or run with --executor local")
     if executor == "dask":
         from bench.run import dask_executor  # lazy: see the module docstring
         dask_executor.require_distributed()  # fail before anything is written
@@ -334,8 +331,11 @@ def _run_locked(grid: Grid, out: Path, cells: list[ResolvedCell], missing: dict[
             pass
         elif executor == "dask":
             from bench.run import dask_executor  # lazy: see the module docstring
+            watch = _Watch(cells, jobs, bar, finish, job_timeout)
             dask_executor.run_dask(cells, jobs, workers, scheduler, finish, bar.advance,
-                                   keep=_kept(log_options))
+                                   keep=_kept(log_options), limits=watch.limits,
+                                   on_timeout=watch.on_timeout, on_stall=watch.on_stall,
+                                   note=bar.note)
         else:
             summary.retried = _run_local(cells, jobs, workers, bar, finish,
                                          _kept(log_options),
@@ -370,6 +370,31 @@ def _kept(options: logs.Options) -> str:
     return options.mode if options.formats else "none"
 
 
+class _Watch:
+    """The job timeout's side in this process, for either executor: each job's bound
+    (:func:`bench.run.timeout.job_bound`, or ``--job-timeout``), and what a job that timed
+    out or has been silent for long shows and stores."""
+
+    def __init__(self, cells: list[ResolvedCell], jobs: list[Job], bar: Progress,
+                 finish: Callable[[JobOutcome], None], job_timeout: float | None) -> None:
+        self.cells, self.jobs, self.bar, self.finish = cells, jobs, bar, finish
+        self.limits = [job_bound(cells[j.cell].steps, cells[j.cell].trials, len(j.seeds),
+                                 job_timeout) for j in jobs]
+
+    def where(self, i: int) -> str:
+        j = self.jobs[i]
+        return f"cell {self.cells[j.cell].label}, seeds {j.seeds[0]}-{j.seeds[-1]}"
+
+    def on_timeout(self, i: int, text: str) -> None:
+        """Job i was stopped: ``text`` is its error record (:func:`bench.run.timeout.message`)."""
+        self.bar.note(f"rewardlab: warning: {self.where(i)} {text}")
+        self.finish(JobOutcome(self.jobs[i], error=text))
+
+    def on_stall(self, i: int, seconds: float, allowed: float) -> None:
+        self.bar.note(f"rewardlab: {self.where(i)} has not advanced for {seconds:.0f} s "
+                      f"(stopped after {allowed:g} s without progress)")
+
+
 def _run_local(cells: list[ResolvedCell], jobs: list[Job], workers: int, bar: Progress,
                finish: Callable[[JobOutcome], None], keep: str = "all",
                folders: list[Path] | None = None, workers_ready: Any = None,
@@ -384,31 +409,19 @@ def _run_local(cells: list[ResolvedCell], jobs: list[Job], workers: int, bar: Pr
     calls = [(isolated_job, (cells[j.cell], j, plugins, keep,
                               str(folders[j.cell]) if folders else None)) for j in jobs]
 
-    def where(i: int) -> str:
-        j = jobs[i]
-        return f"cell {cells[j.cell].label}, seeds {j.seeds[0]}-{j.seeds[-1]}"
+    watch = _Watch(cells, jobs, bar, finish, job_timeout)
 
     def on_retry(i: int, reason: str, attempt: int) -> None:
-        bar.note(f"rewardlab: warning: the worker running {where(i)} {reason}; running that "
-                 f"job again on a fresh worker (attempt {attempt} of {pool.RETRIES + 1})")
+        bar.note(f"rewardlab: warning: the worker running {watch.where(i)} {reason}; running "
+                 f"that job again on a fresh worker (attempt {attempt} of {pool.RETRIES + 1})")
 
     def on_error(i: int, text: str) -> None:
         finish(JobOutcome(jobs[i], error=f"worker failed: {text}"))
 
-    def on_timeout(i: int, text: str) -> None:
-        bar.note(f"rewardlab: warning: {where(i)} {text}")
-        finish(JobOutcome(jobs[i], error=text))
-
-    def on_stall(i: int, seconds: float, allowed: float) -> None:
-        bar.note(f"rewardlab: {where(i)} has not advanced for {seconds:.0f} s "
-                 f"(stopped after {allowed:g} s without progress)")
-
-    limits = [job_bound(cells[j.cell].steps, cells[j.cell].trials, len(j.seeds), job_timeout)
-              for j in jobs]
-
     runner = workers_ready or pool.Pool(min(workers, len(jobs)), initializer=_init_worker,
                                         env={v: "1" for v in THREAD_VARS})
     report = runner.run(calls, on_done=lambda i, outcome: finish(outcome), on_error=on_error,
-                        on_progress=bar.advance, on_retry=on_retry, limits=limits,
-                        timed_out=message, on_stall=on_stall, on_timeout=on_timeout)
+                        on_progress=bar.advance, on_retry=on_retry, limits=watch.limits,
+                        timed_out=message, on_stall=watch.on_stall,
+                        on_timeout=watch.on_timeout)
     return len(report.retried)

@@ -93,6 +93,6 @@ def test_a_bad_job_timeout_is_one_line_exit_2_nothing_written(cli, tmp_path):
     out = tmp_path / "out"
     one_line_error(cli("run", "smoke", "--out", out, "--job-timeout", "0"),
                    "--job-timeout: must be a finite number above 0")
-    one_line_error(cli("run", "smoke", "--out", out, "--job-timeout", "5", "--executor", "dask"),
-                   "--job-timeout applies to the local executor only")
+    one_line_error(cli("run", "smoke", "--out", out, "--job-timeout", "nan", "--executor",
+                       "dask"), "--job-timeout: must be a finite number above 0")
     assert not out.exists()

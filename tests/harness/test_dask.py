@@ -1,8 +1,11 @@
 """The Dask executor: same bits as the local executor, and a killed worker is survived."""
 
+import json
 import os
 import signal
 import threading
+import time
+from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -23,24 +26,51 @@ def parquet_arrays(root):
     return out
 
 
-def test_local_cluster_matches_local_and_survives_a_killed_worker(tmp_path):
+FAULTS = Path(__file__).resolve().parents[1] / "faults"   # faultplugins: the sleeping policy
+
+HANG = """name = "hang"
+seed = 7
+experiments = 2
+trials = 2
+steps = 5
+[plant]
+name = "arm"
+[learner]
+name = "policy"
+[reward]
+name = "quadratic"
+[grid]
+learner.policy = ["learners.policy:arm_pd", "faultplugins:sleeping_policy"]
+"""
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """One LocalCluster for the module (a start costs seconds); its workers (and the ones
+    their nannies restart) can import the fault plugins."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.syspath_prepend(str(FAULTS))   # the nannies' processes start with this sys.path
+        with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                      host="127.0.0.1", dashboard_address=None,
+                                      silence_logs=50) as cluster:
+            yield cluster
+
+
+def test_local_cluster_matches_local_and_survives_a_killed_worker(cluster, tmp_path):
     grid = Grid.load("smoke").with_overrides(trials=300)
     run_grid(grid, tmp_path / "local", workers=2, progress="none", log="none")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  host="127.0.0.1", dashboard_address=None,
-                                  silence_logs=50) as cluster:
-        victim = next(iter(cluster.workers.values())).process.pid
-        killed = []
+    victim = next(iter(cluster.workers.values())).process.pid
+    killed = []
 
-        def kill():
-            os.kill(victim, signal.SIGKILL)
-            killed.append(victim)
+    def kill():
+        os.kill(victim, signal.SIGKILL)
+        killed.append(victim)
 
-        timer = threading.Timer(2.0, kill)
-        timer.start()
-        summary = run_grid(grid, tmp_path / "dask", workers=2, progress="none", log="none",
-                           executor="dask", scheduler=cluster.scheduler_address)
-        timer.cancel()
+    timer = threading.Timer(2.0, kill)
+    timer.start()
+    summary = run_grid(grid, tmp_path / "dask", workers=2, progress="none", log="none",
+                       executor="dask", scheduler=cluster.scheduler_address)
+    timer.cancel()
     assert killed, "the worker was not killed during the grid"
     assert not summary.failed
     local, dask = parquet_arrays(tmp_path / "local"), parquet_arrays(tmp_path / "dask")
@@ -51,6 +81,35 @@ def test_local_cluster_matches_local_and_survives_a_killed_worker(tmp_path):
                 (name, col)
     for p in (tmp_path / "local").rglob("*.parquet"):
         assert p.read_bytes() == (tmp_path / "dask" / p.relative_to(tmp_path / "local")).read_bytes()
+
+
+def test_a_job_that_hangs_times_out_its_worker_restarts_the_rest_goes_on(cluster, tmp_path,
+                                                                         monkeypatch, capsys):
+    """The sleeping policy on the Dask executor with --job-timeout: its job becomes the local
+    executor's error record, the other cell completes, and the worker is replaced."""
+    monkeypatch.syspath_prepend(str(FAULTS))
+    out = tmp_path / "out"
+    pids = {n.process.pid for n in cluster.workers.values()}
+    start = time.monotonic()
+    summary = run_grid(Grid.parse(HANG, "hang.toml"), out, workers=2, progress="none",
+                       log="none", executor="dask", scheduler=cluster.scheduler_address,
+                       job_timeout=8)
+    took = time.monotonic() - start
+    assert took < 120, took   # the bound and start-up, generously: not a sleep of 10000 s
+    by_policy = {c.label: c.key for c in summary.cells}
+    sleeping = next(k for label, k in by_policy.items() if "sleeping_policy" in label)
+    healthy = next(k for label, k in by_policy.items() if "arm_pd" in label)
+    assert sorted(summary.computed[healthy]) == [0, 1] and healthy not in summary.errors
+    records = json.loads((out / "hang" / sleeping / "errors.json").read_text())
+    assert [r["seeds"] for r in records] == [[0, 1]], records
+    assert records[0]["error"].startswith("did not finish within 8 s"), records
+    assert not (out / "hang" / healthy / "errors.json").exists()
+    lines = [line for line in capsys.readouterr().err.splitlines() if "rewardlab" in line]
+    assert len(lines) == 1 and "sleeping_policy, seeds 0-1 did not finish within 8 s" in lines[0]
+    with distributed.Client(cluster) as client:   # the restarted worker is back
+        client.wait_for_workers(2, timeout=60)
+    after = {n.process.pid for n in cluster.workers.values() if n.process is not None}
+    assert len(after - pids) == 1, (pids, after)   # a fresh process: the sleeper is gone
 
 
 def test_missing_scheduler_is_a_clear_error(tmp_path, capsys):
