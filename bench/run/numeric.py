@@ -83,15 +83,20 @@ def _cause(counts: Counter) -> str:
     text = " ".join(counts).lower()
     causes = []
     if "overflow" in text:
-        causes.append("its values are beyond float64's range where they are summed or squared")
+        causes.append("the stored values overflow float64 in sums, squares or quotients")
     if "empty slice" in text or "degrees of freedom" in text:
         causes.append("no experiment is left once the diverged ones are set aside")
     return "; ".join(causes) or "some of its values are not finite"
 
 
+def _shown(subject: str) -> str:
+    if subject.startswith("claim "):
+        return "its estimate and interval are computed from them (inf or nan where they overflow)"
+    return "its figures leave out what is not finite and its tables show it as inf, nan or n.a."
+
+
 def reader_lines(counts: dict[str, Counter]) -> list[str]:
     """One warning line per subject of :func:`by_subject`'s counts, in the order first met."""
     return [f"rewardlab: warning: {subject or 'the results'}: numeric warnings while "
-            f"summarising it ({summary(c)}): {_cause(c)}; its figures leave out what is not "
-            "finite and its tables show it as inf, nan or n.a."
+            f"summarising it ({summary(c)}): {_cause(c)}; {_shown(subject)}"
             for subject, c in counts.items() if c]

@@ -97,3 +97,35 @@ def test_readers_fold_numeric_warnings_into_one_line_per_cell(cli, tmp_path):
         assert "no experiment is left once the diverged ones are set aside" in line, line
     assert (tmp_path / "report" / "fig3_8_step_responses.png").stat().st_size > 0
     assert len(claims.stderr.splitlines()) <= 2, claims.stderr
+
+
+def test_reader_warnings_belong_to_the_innermost_subject():
+    """In-process: NumPy warnings are counted under the cell or claim being summarised (or
+    'the results' outside any), one line each, and nothing reaches stderr on the way."""
+    import warnings
+    from collections import Counter
+
+    import numpy as np
+
+    from bench.run import numeric
+    counts: dict[str, Counter] = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")   # a warning shown, not counted, would raise here
+        with numeric.by_subject(counts):
+            with numeric.about("cell a"):
+                np.float64(1e308) * np.float64(10)
+                with numeric.about("claim X"):
+                    np.mean(np.array([]))
+                np.float64(1e308) * np.float64(10)
+            np.float64(-1e308) * np.float64(10)
+    assert counts == {"cell a": Counter({"overflow encountered in scalar multiply": 2}),
+                      "claim X": Counter({"Mean of empty slice": 1,
+                                          "invalid value encountered in scalar divide": 1}),
+                      "": Counter({"overflow encountered in scalar multiply": 1})}
+    lines = numeric.reader_lines(counts)
+    assert len(lines) == 3
+    assert lines[0].startswith("rewardlab: warning: cell a: numeric warnings while summarising "
+                               "it (overflow encountered in scalar multiply (2 times)): the "
+                               "stored values overflow float64"), lines[0]
+    assert "no experiment is left" in lines[1] and "its estimate and interval" in lines[1]
+    assert lines[2].startswith("rewardlab: warning: the results: ")
