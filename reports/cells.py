@@ -34,7 +34,7 @@ from bench.errors import ResultsError
 from bench.plan.seeding import Role, generator
 from bench.run import numeric
 from bench.store import results as store
-from reports.plotting import drawable, plt, save
+from reports.plotting import drawable, legend, plt, save
 
 N_RESAMPLES = 2000  # per trial of a learning curve: a band for the eye, not a claim
 
@@ -381,7 +381,7 @@ def _cell_figure(cell: CellSummary, path: Path) -> str:
         ax.set_xlabel("time in the final trial [s]")
         ax.set_ylabel(f"{names[col]} [{units[col]}]")
         ax.set_title(f"final trial: {names[col]}")
-        ax.legend(fontsize=7)
+        legend(ax, fontsize=7)
     ax = axes[1][len(shown)]
     for i, (name, unit) in enumerate(zip(anames, aunits)):
         _lines(ax, t, actions[:, :, i], step=True)

@@ -12,7 +12,7 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-__all__ = ["plt", "save", "drawable"]
+__all__ = ["drawable", "legend", "plt", "save"]
 
 # matplotlib's autoscaling and tick placement subtract and pad the data limits: a span near
 # float64's maximum overflows there (an error, not a warning). Values beyond this bound are
@@ -33,3 +33,10 @@ def save(fig: Any, path: Path, rect: tuple[float, float, float, float] | None = 
     fig.tight_layout(rect=rect)
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def legend(ax: Any, **kwargs: Any) -> None:
+    """``ax.legend(**kwargs)`` if anything on ``ax`` has a label (an axis with nothing to draw,
+    e.g. a cell whose experiments all diverged, has none: matplotlib would warn)."""
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(**kwargs)

@@ -126,6 +126,7 @@ def run_job_or_raise(cell: Any, job: Any, keep: str = "all", key: str | None = N
     ``key`` (the task's), its start and its steps are reported to the client."""
     for var in THREAD_VARS:
         os.environ.setdefault(var, "1")
+
     def progress(steps: int) -> None:
         if key is not None:
             _report(key, steps)
@@ -188,7 +189,8 @@ def run_dask(cells: list[Any], jobs: list[Any], workers: int, scheduler: str | N
     ``limits[i]``: (seconds before job i's first report, seconds between two), as
     :func:`bench.run.timeout.job_bound` gives; a job silent for longer is cancelled, its worker
     restarted, and ``on_timeout(i, text)`` called with its error record
-    (:func:`bench.run.timeout.message`) instead of ``finish`` (which it may call with it). ``on_stall(i, seconds, allowed)`` once per silence longer than
+    (:func:`bench.run.timeout.message`) instead of ``finish`` (which it may call with it).
+    ``on_stall(i, seconds, allowed)`` once per silence longer than
     :data:`bench.run.pool.STALL_NOTE_S`; ``note(line)`` for a worker that could not be
     restarted."""
     distributed = require_distributed()

@@ -37,9 +37,8 @@ def test_rrd_compare_tells_different_recordings_apart(smoke):
     assert rerun_cli("rrd", "compare", str(a), str(b)).returncode != 0
 
 
-# A rewrite from Parquet writes one file per run of consecutive seeds of a cell, a job one file
-# per job: the names agree where each job holds a whole cell, as with one worker (with more,
-# the plan splits its last jobs, bench.run.executor._split_tail, and a rewrite merges their files).
+# A rewrite from Parquet writes the files the jobs wrote: one per block of seeds
+# (bench.logs.files.pieces), whatever the jobs were.
 def test_logs_rewritten_from_parquet_equal_the_originals(tmp_path):
     first = tmp_path / "first"
     run(first, workers=1)

@@ -22,7 +22,7 @@ from bench.papers.shaping import paper as shaping
 from bench.papers.shaping.paper import NavCell
 from bench.store import results as store
 from plants.unicycle import STAGE2_OBSTACLES, UnicycleConfig
-from reports.plotting import plt, save
+from reports.plotting import legend, plt, save
 
 REWARD_COLOURS = {"sparse": "#d62728", "shaped": "#1f77b4", "robotis": "#2ca02c"}
 LEARNER_STYLES = ("-", "--", ":", "-.")
@@ -255,7 +255,7 @@ def avg_reward(cells: list[NavCell], rng: np.random.Generator, path: Path) -> st
         ax.set_title(f"{reward_of(cell)}, {learner_of(cell)} (n = {int(valid.sum())})",
                      fontsize=9)
         ax.set_xlabel("steps")
-        ax.legend(fontsize=7)
+        legend(ax, fontsize=7)
     axes[0][0].set_ylabel("average reward per step")
     save(fig, path)
     return ("The differential actor-critic's average-reward estimate R̄ (diagnostic "
