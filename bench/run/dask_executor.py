@@ -13,7 +13,8 @@ it starts and after every trial (Dask events on :data:`PROGRESS_TOPIC`, sent by 
 the scheduler and on to this client); a task silent for longer than its bound is cancelled and
 its worker restarted (its nanny starts a fresh process: a Python thread that never returns
 cannot be stopped otherwise), and the job becomes the same error record ("did not finish
-within ..."); the rest of the grid goes on. A task still queued is not timed.
+within ..."); the rest of the grid goes on. A task still queued is not timed, nor one whose
+worker died (Dask reschedules it; its clock starts again when it starts again).
 """
 
 from __future__ import annotations
@@ -230,8 +231,11 @@ def run_dask(cells: list[Any], jobs: list[Any], workers: int, scheduler: str | N
                 clocks.update()
                 for fut, seconds in _overdue(clocks, by_key, futures, left, limits,
                                              on_stall):
+                    worker = clocks.running.pop(fut.key).worker
+                    if fut.key not in client.processing([worker]).get(worker, ()):
+                        continue  # its worker died: rescheduled, timed from its next start
                     left.discard(fut)
-                    _stop(client, fut, clocks.running.pop(fut.key).worker, note)
+                    _stop(client, fut, worker, note)
                     if on_timeout is not None:
                         on_timeout(futures[fut], message(seconds))
                     advance(steps[futures[fut]])
