@@ -1,4 +1,4 @@
-"""After ``rewardlab run smoke``: one .rrd and one .mcap per job, both decoded with the
+"""After ``rewardlab run smoke``: one .rrd and one .mcap per block of seeds, both decoded with the
 libraries' own readers and compared value by value with the Parquet step and trial data."""
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from logs_helpers import (
 )
 
 from bench.logs import rerun_log
+from bench.logs.files import pieces
 from bench.run.executor import plan
 from bench.store import results as store
 
@@ -28,9 +29,15 @@ def cells(out):
     return [out / "smoke" / c["key"] for c in store.read_index(out, "smoke")]
 
 
-def test_each_job_has_one_rrd_and_one_mcap(smoke):
-    jobs = plan({i: list(range(SMOKE["experiments"])) for i in range(SMOKE["cells"])}, 2)
-    expected = {(j.cell, f"seeds-{j.seeds[0]:06d}-{j.seeds[-1]:06d}") for j in jobs}
+def test_each_block_of_seeds_has_one_rrd_and_one_mcap(smoke):
+    """One file per piece of the stored seeds (``bench.logs.files.pieces``), whatever the
+    jobs: here two cells' seeds are split over two jobs, their file is written once both are
+    stored."""
+    seeds = list(range(SMOKE["experiments"]))
+    jobs = plan({i: seeds for i in range(SMOKE["cells"])}, 2)
+    assert len(jobs) > SMOKE["cells"]     # some cell's block spans jobs
+    expected = {(i, f"seeds-{p[0]:06d}-{p[-1]:06d}") for i in range(SMOKE["cells"])
+                for p in pieces(seeds)}
     for ext in ("rrd", "mcap"):
         found = set()
         for i, cell in enumerate(cells(smoke)):
