@@ -5,9 +5,20 @@ Modules are handed out in collection order, so a long module collected last keep
 busy while the other has nothing left: the longest modules go first (longest-first scheduling).
 The list is by the CI's durations (pytest prints the slowest tests); order only, never which
 tests run, and tests keep their order within a module.
+
+Tests marked ``nightly`` repeat, for more plugins, what CI checks on one (the edit-in-place
+checks of the second and third reward of a module, MLAC's Python loop with a reward without
+kernels, whose compile is the costliest of the suite): they run with ``REWARDLAB_NIGHTLY=1``
+(the nightly workflow), and are skipped otherwise.
 """
 
 from __future__ import annotations
+
+import os
+
+import pytest
+
+NIGHTLY_ENV = "REWARDLAB_NIGHTLY"
 
 LONGEST_FIRST = (
     "tests/claims/test_shaping_claims.py",
@@ -37,3 +48,8 @@ def pytest_collection_modifyitems(session, config, items):
         return rank.get(path, len(rank))
 
     items[:] = sorted(items, key=key)  # stable: the rest keeps its order
+    if os.environ.get(NIGHTLY_ENV) != "1":
+        skip = pytest.mark.skip(reason=f"a nightly check: runs with {NIGHTLY_ENV}=1")
+        for item in items:
+            if item.get_closest_marker("nightly"):
+                item.add_marker(skip)

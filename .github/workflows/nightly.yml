@@ -24,6 +24,8 @@ jobs:
         run: pip install -c constraints.txt '.[test,dask]'
       - name: timed checks (a deliberately 2x slower LLR query must fail the comparison)
         run: REWARDLAB_NIGHTLY_PERF=1 python -m pytest -n 0 tests/perf/test_perfwatch.py
+      - name: the checks CI makes on one plugin, for the others (tests marked nightly)
+        run: REWARDLAB_NIGHTLY=1 python -m pytest -m nightly
       - name: nightly grids
         run: rewardlab nightly engel2014 --out nightly --progress lines
       - uses: actions/upload-artifact@v4

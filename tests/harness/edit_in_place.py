@@ -129,21 +129,28 @@ def same(a: dict, b: dict) -> bool:
     return True
 
 
-def originals(tmp_path_factory, edits: dict, grid_of) -> dict:
-    """The unedited code's results of every cell the edits use, run from the project itself
-    on both paths (they agree): the kernels of both are then compiled into the project's own
-    cache (the rest of the suite uses them too), from which every edited copy takes what its
-    edit leaves alone."""
-    project = ROOT
-    cells = sorted({(learner, reward) for *_, learner, reward in edits.values()})
-    out = tmp_path_factory.mktemp("original-results")
-    found = {}
-    for cell in cells:
-        default = run(project, grid_of(*cell), out / "-".join(cell))
-        python = run(project, grid_of(*cell), out / ("python-" + "-".join(cell)), fused=False)
+class Originals(dict):
+    """The unedited code's results of a (learner, reward) cell, run from the project itself on
+    both paths (they agree) when a test first asks for them: the kernels of both are then
+    compiled into the project's own cache (the rest of the suite uses them too), from which
+    every edited copy takes what its edit leaves alone."""
+
+    def __init__(self, out: Path, grid_of) -> None:
+        super().__init__()
+        self.out, self.grid_of = out, grid_of
+
+    def __missing__(self, cell: tuple[str, str]) -> dict:
+        name = "-".join(cell)
+        default = run(ROOT, self.grid_of(*cell), self.out / name)
+        python = run(ROOT, self.grid_of(*cell), self.out / f"python-{name}", fused=False)
         assert python["key"] == default["key"] and same(python, default), cell
-        found[cell] = default
-    return found
+        self[cell] = default
+        return default
+
+
+def originals(tmp_path_factory, grid_of) -> Originals:
+    """The unedited results of the cells the edits use (:class:`Originals`)."""
+    return Originals(tmp_path_factory.mktemp("original-results"), grid_of)
 
 
 def check(case: tuple, original: dict, grid_of, tmp_path: Path) -> None:

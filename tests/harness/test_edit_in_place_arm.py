@@ -37,9 +37,15 @@ def _grid(learner: str, reward: str) -> str:
 
 @pytest.fixture(scope="module")
 def original(tmp_path_factory):
-    return originals(tmp_path_factory, EDITS, _grid)
+    return originals(tmp_path_factory, _grid)
 
 
-@pytest.mark.parametrize("plugin", sorted(EDITS))
+# The three set-point rewards share their row kernel and differ by the shape it calls: CI
+# checks the quadratic edit, the nightly the other two.
+NIGHTLY = {"absolute", "sqrt"}
+
+
+@pytest.mark.parametrize("plugin", [pytest.param(p, marks=pytest.mark.nightly) if p in NIGHTLY
+                                    else p for p in sorted(EDITS)])
 def test_an_edited_formula_changes_the_stored_results(plugin, original, tmp_path):
     check(EDITS[plugin], original, _grid, tmp_path)

@@ -33,9 +33,15 @@ def _grid(learner: str, reward: str) -> str:
 
 @pytest.fixture(scope="module")
 def original(tmp_path_factory):
-    return originals(tmp_path_factory, EDITS, _grid)
+    return originals(tmp_path_factory, _grid)
 
 
-@pytest.mark.parametrize("plugin", sorted(EDITS))
+# The three navigation rewards are row kernels of one module: CI checks the shaped reward's
+# edit, the nightly the other two.
+NIGHTLY = {"sparse", "robotis"}
+
+
+@pytest.mark.parametrize("plugin", [pytest.param(p, marks=pytest.mark.nightly) if p in NIGHTLY
+                                    else p for p in sorted(EDITS)])
 def test_an_edited_formula_changes_the_stored_results(plugin, original, tmp_path):
     check(EDITS[plugin], original, _grid, tmp_path)

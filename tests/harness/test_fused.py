@@ -155,9 +155,12 @@ class OtherMlac(Mlac):
         return super().update(transition)
 
 
-@pytest.mark.parametrize("kind, name, cls", [("plant", "slow_arm", SlowArm),
-                                             ("reward", "loud_quadratic", LoudQuadratic),
-                                             ("learner", "other_mlac", OtherMlac)])
+@pytest.mark.parametrize("kind, name, cls", [
+    ("plant", "slow_arm", SlowArm),
+    # MLAC's Python loop with a reward without kernels holds no reward state: another state
+    # type, all of MLAC's batch calls compiled again (the costliest compile of the suite).
+    pytest.param("reward", "loud_quadratic", LoudQuadratic, marks=pytest.mark.nightly),
+    ("learner", "other_mlac", OtherMlac)])
 def test_a_subclass_that_changes_a_method_gets_the_python_loop(monkeypatch, kind, name, cls):
     monkeypatch.setitem(registry._cache, (kind, name), cls)
     cell = arm_cell("mlac", trials=2, steps=10)
