@@ -72,6 +72,19 @@ def reporting_sleeper(reports: int, gap: float) -> int:
     return reports
 
 
+def policy_grid(name: str, policies: list[str]) -> str:
+    """A small grid of the ``policy`` learner on the arm, one cell per policy (the grids of
+    the tests of these policies)."""
+    listed = ", ".join(f'"{p}"' for p in policies)
+    return (f'name = "{name}"\nseed = 7\nexperiments = 2\ntrials = 2\nsteps = 5\n'
+            f'[plant]\nname = "arm"\n[learner]\nname = "policy"\n[reward]\n'
+            f'name = "quadratic"\n[grid]\nlearner.policy = [{listed}]\n')
+
+
+HANG_GRID = policy_grid("hang", ["learners.policy:arm_pd", "faultplugins:sleeping_policy"])
+"""A healthy cell and a cell whose job hangs."""
+
+
 def sleeping_policy(obs):
     """A policy (``policy = "faultplugins:sleeping_policy"``) whose call never returns in a
     test's time: a job that hangs."""

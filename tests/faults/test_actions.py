@@ -6,23 +6,12 @@ from __future__ import annotations
 
 import json
 
+import faultplugins
 from conftest import grid_text
 from faults_helpers import no_traceback
 
-GRID = """name = "acts"
-seed = 7
-experiments = 2
-trials = 2
-steps = 5
-[plant]
-name = "arm"
-[learner]
-name = "policy"
-[reward]
-name = "quadratic"
-[grid]
-learner.policy = ["faultplugins:none_policy", "faultplugins:nan_policy", "builtins:print"]
-"""
+GRID = faultplugins.policy_grid(
+    "acts", ["faultplugins:none_policy", "faultplugins:nan_policy", "builtins:print"])
 
 
 def test_none_and_nan_actions_of_a_policy_are_error_records(cli, tmp_path):

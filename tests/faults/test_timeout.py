@@ -13,20 +13,7 @@ from bench.run import pool
 from bench.run.executor import _init_worker
 from bench.run.timeout import STARTUP_S, job_bound, message
 
-GRID = """name = "hang"
-seed = 7
-experiments = 2
-trials = 2
-steps = 5
-[plant]
-name = "arm"
-[learner]
-name = "policy"
-[reward]
-name = "quadratic"
-[grid]
-learner.policy = ["learners.policy:arm_pd", "faultplugins:sleeping_policy"]
-"""
+GRID = faultplugins.HANG_GRID
 
 
 def test_sleeping_policy_is_stopped_and_the_other_cell_completes(cli, tmp_path):
