@@ -246,6 +246,13 @@ def check_reward(reward_cls: Any, config: Any = None, plant_cls: Any = None,
             total = np.sum(list(parts.values()), axis=0)
             if not np.allclose(total, r, rtol=1e-12, atol=1e-12):
                 _fail(who, "components", f"the {method} do not sum to the reward")
+    kernel = reward.kernel() if hasattr(reward, "kernel") else None
+    if kernel is not None and hasattr(reward, "components"):
+        # The compiled loop stores the kernel's named parts, the Python loop ``components``.
+        names = tuple(call(reward.components))
+        if names != tuple(kernel.components):
+            _fail(who, "components", f"components() gives {names}, its kernel names "
+                                     f"{tuple(kernel.components)}")
 
 
 def check_learner(learner_cls: Any, config: Any = None, plant_cls: Any = None,

@@ -31,6 +31,9 @@ def drawable(values: Any) -> np.ndarray:
 def save(fig: Any, path: Path, rect: tuple[float, float, float, float] | None = None) -> None:
     """Lay out (within ``rect`` of the figure, leaving room for a figure legend) and save."""
     fig.tight_layout(rect=rect)
+    # tight_layout leaves a placeholder layout engine behind, and savefig draws the whole
+    # figure once more before printing whenever a figure has an engine: the layout is done.
+    fig.set_layout_engine(None)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 

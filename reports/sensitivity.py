@@ -28,13 +28,9 @@ import textwrap
 from pathlib import Path
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from bench.claims import engine as claims  # noqa: E402
-from bench.errors import ResultsError  # noqa: E402
+from bench.claims import engine as claims
+from bench.errors import ResultsError
+from reports.plotting import plt, save
 
 SUFFIX = "-sensitivity"
 AXIS = "variant"
@@ -214,9 +210,7 @@ def tornado(a: Analysis, claim: claims.Claim, path: Path) -> str:
         fig.legend(list(legend.values()), list(legend), loc="lower center", ncol=len(legend),
                    fontsize=7, frameon=False)
     fig.suptitle(textwrap.fill(f"{claim.id}: {claim.statement}", 110), fontsize=9)
-    fig.tight_layout(rect=(0, 0.35 / fig.get_figheight(), 1, 1))
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save(fig, path, rect=(0, 0.35 / fig.get_figheight(), 1, 1))
     return (f"Sensitivity of {claim.id} ({claim.source}) to each learner parameter of grid "
             f"{a.grid}, one at a time, {a.experiments} experiments per cell (base seed "
             f"{a.seed}): per parameter the estimate and 95 % CI at the lower value (blue) and at "

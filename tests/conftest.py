@@ -7,8 +7,9 @@ The list is by the CI's durations (pytest prints the slowest tests); order only,
 tests run, and tests keep their order within a module.
 
 Tests marked ``nightly`` repeat, for more plugins, what CI checks on one (the edit-in-place
-checks of the second and third reward of a module, MLAC's Python loop with a reward without
-kernels, whose compile is the costliest of the suite): they run with ``REWARDLAB_NIGHTLY=1``
+checks of the second and third reward of a module, of the second learner of a module and of
+SAC's update, MLAC's Python loop with a reward without kernels, whose compile is the costliest
+of the suite): they run with ``REWARDLAB_NIGHTLY=1``
 (the nightly workflow), and are skipped otherwise.
 """
 

@@ -28,7 +28,6 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-import pyarrow as pa
 
 from bench.logs import nav
 from bench.logs.files import JobContext
@@ -36,6 +35,7 @@ from bench.logs.protobuf import check, pose_in_frame, schema, transforms_about_y
 from bench.logs.records import Batch, ChannelSpec, logged_trials
 from bench.logs.scenes import ArenaView, LinkView
 from bench.run.runner import Trajectories
+from bench.store import arrow
 
 # The SDK's message classes are imported where a SceneUpdate is made (see bench.logs.protobuf).
 
@@ -186,9 +186,9 @@ def link_sources(traj: Trajectories, ctx: JobContext, scene: LinkView, offset: i
             for i, seed in enumerate(seeds):
                 out.append(Batch(channel=np.full(1, offset + 1 + i), log_time=t0,
                                  sequence=np.zeros(1, dtype=np.uint32),
-                                 group=np.array([2 * logged[0]]), parts=[pa.array(
+                                 group=np.array([2 * logged[0]]), parts=[arrow.binary(
                                      [link_scene_message(int(t0[0]), seed, scene)],
-                                     pa.large_binary())]))
+                                     large=True)]))
         return out
 
     return channels, batches
@@ -231,8 +231,8 @@ def arena_sources(traj: Trajectories, ctx: JobContext, scene: ArenaView, offset:
             out.append(Batch(channel=np.full(1, offset), log_time=t0,
                              sequence=np.zeros(1, dtype=np.uint32),
                              group=np.array([2 * logged[0]]),
-                             parts=[pa.array([arena_scene_message(int(t0[0]), scene)],
-                                             pa.large_binary())]))
+                             parts=[arrow.binary([arena_scene_message(int(t0[0]), scene)],
+                                                  large=True)]))
         for b in range(B):
             rows = st[b][tr][:, ks].reshape(-1, st.shape[-1])
             trial = np.repeat(tr, len(ks))

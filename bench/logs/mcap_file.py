@@ -37,6 +37,7 @@ from mcap.records import (
 from mcap.writer import MCAP0_MAGIC
 
 from bench.logs.records import Batch, ChannelSpec
+from bench.store import arrow
 
 CHUNK_SIZE = 1 << 20          # uncompressed bytes per chunk (as mcap.writer.Writer)
 ZSTD_LEVEL = 1                # faster than 3 and, on these JSON messages, smaller
@@ -72,13 +73,13 @@ def _merge(batches: Sequence[Batch]) -> tuple[np.ndarray, np.ndarray, pa.Array]:
     records = []
     for batch in batches:
         parts = [p.cast(pa.large_binary()) if isinstance(p, pa.Array)
-                 else pa.scalar(p.encode() if isinstance(p, str) else p, pa.large_binary())
+                 else arrow.binary([p.encode() if isinstance(p, str) else p], large=True)[0]
                  for p in batch.parts]
         N = len(batch)
         size = np.zeros(N, dtype=np.int64)
         for p in parts:
             if isinstance(p, pa.Array):
-                size += pc.binary_length(p).to_numpy(zero_copy_only=False)
+                size += arrow.values(pc.binary_length(p))
             else:
                 size += len(p.as_py())
         hdr = np.empty(N, dtype=_HEADER)
@@ -92,14 +93,14 @@ def _merge(batches: Sequence[Batch]) -> tuple[np.ndarray, np.ndarray, pa.Array]:
             None, pa.py_buffer(np.arange(N + 1, dtype=np.int64) * _HEADER.itemsize),
             pa.py_buffer(hdr.tobytes())])
         records.append(pc.binary_join_element_wise(head, *parts,
-                                                   pa.scalar(b"", pa.large_binary())))
+                                                   arrow.binary([b""], large=True)[0]))
     channel = np.concatenate([b.channel for b in batches]).astype(np.int64)
     log_time = np.concatenate([b.log_time for b in batches]).astype(np.uint64)
     group = np.concatenate([b.group for b in batches]).astype(np.int64)
     order = np.lexsort((channel, group, log_time))
     merged = pa.concat_arrays(records)
     if not np.array_equal(order, np.arange(len(order))):
-        merged = merged.take(pa.array(order))
+        merged = merged.take(arrow.array(order))
     return channel[order], log_time[order], merged
 
 

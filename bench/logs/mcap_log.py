@@ -59,7 +59,7 @@ from bench.logs.records import (
 )
 from bench.logs.scenes import ArenaView, LinkView
 from bench.run.runner import Trajectories
-from bench.store import atomic
+from bench.store import arrow, atomic
 
 STEP_SCHEMA = "rewardlab.Step"
 TRIAL_SCHEMA = "rewardlab.Trial"
@@ -70,15 +70,15 @@ TRIAL_SCHEMA = "rewardlab.Trial"
 def _num(values: np.ndarray) -> pa.Array:
     """Shortest round-trip decimal text of float64 values; null for NaN and ±inf."""
     values = np.ascontiguousarray(values, dtype=np.float64)
-    text = pc.cast(pa.array(values), pa.string())
+    text = pc.cast(arrow.array(values), pa.string())
     bad = ~np.isfinite(values)
     if bad.any():
-        text = pc.if_else(pa.array(bad), pa.scalar("null"), text)
+        text = pc.if_else(arrow.array(bad), arrow.text("null"), text)
     return text
 
 
 def _int(values: np.ndarray) -> pa.Array:
-    return pc.cast(pa.array(np.ascontiguousarray(values, dtype=np.int64)), pa.string())
+    return pc.cast(arrow.array(np.ascontiguousarray(values, dtype=np.int64)), pa.string())
 
 
 def _key(name: str) -> str:
@@ -218,7 +218,7 @@ def json_sources(traj: Trajectories, ctx: JobContext,
         div = trial >= diverged_at[b]
         parts: list[Any] = ['{"trial":', _int(trial), ',"return":', _num(per(traj.returns)),
                             ',"discounted_return":', _num(per(traj.discounted)),
-                            ',"diverged":', pc.if_else(pa.array(div), "true", "false")]
+                            ',"diverged":', pc.if_else(arrow.array(div), arrow.text("true"), arrow.text("false"))]
         parts += _obj(',"diag":', diag_names, [_num(per(traj.diagnostics[d]))
                                                for d in diag_names])
         parts.append("}")

@@ -19,6 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 import pyarrow as pa
 
+from bench.store import arrow
+
 # The Foxglove SDK is imported where a schema or an SDK message is made, not here: every CLI
 # command imports the log writers, and most of them (``--log none``, ``claims``, ``report``)
 # write no MCAP file, so the SDK's import would only slow their start.
@@ -81,7 +83,7 @@ def assemble(parts: Parts) -> pa.Array:
     merged = pa.concat_arrays(arrays)
     back = np.empty(N, dtype=np.int64)
     back[np.concatenate(rows_of)] = np.arange(N)
-    return merged.take(pa.array(back))
+    return merged.take(arrow.array(back))
 
 
 def varint(values: np.ndarray) -> Rows:
@@ -254,7 +256,7 @@ def _transforms_regular(t_ns: np.ndarray, counts: np.ndarray, parent: str, names
         return out_messages[0]
     back = np.empty(len(counts), dtype=np.int64)
     back[np.concatenate(order)] = np.arange(len(counts))
-    return pa.concat_arrays(out_messages).take(pa.array(back))
+    return pa.concat_arrays(out_messages).take(arrow.array(back))
 
 
 def pose_in_frame(t_ns: np.ndarray, frame: str, position: np.ndarray,

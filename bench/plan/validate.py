@@ -154,6 +154,13 @@ def probe(cell: Any) -> Probe:
                           "fix the plugin or its parameters (rewardlab show GRID lists them)"
                           ) from None
     n, m = sspec.size, aspec.size
+    kernel = getattr(reward, "kernel", lambda: None)()
+    if kernel is not None:
+        # The parts its kernel names are the parts ``components`` returns; calling the kernel
+        # here would load numba's compiler into the parent, whose workers do the running.
+        return Probe(n=n, m=m, components=len(kernel.components),
+                     events=len(tuple(getattr(plant, "event_names", ()))),
+                     learner_bytes=_arrays_bytes(learner), learner=learner)
     try:  # the reward's parts, from one call on zeros (a reward is a pure function)
         zeros_x, zeros_u = np.zeros((1, n)), np.zeros((1, m))
         ev = {e: np.zeros(1) for e in getattr(plant, "event_names", ())}

@@ -218,10 +218,12 @@ def _init_worker(queue: Any) -> None:
 
 
 def _prestarted(workers: int) -> Any:
-    """The local pool, its workers started now: their start-up (their imports) overlaps the
-    grid's resolution (plugins, code fingerprints) and the checks."""
+    """The local pool, its first worker started now: its start-up (its imports) overlaps the
+    grid's resolution (plugins, code fingerprints) and the checks. The others start when
+    there are jobs for them (``Pool.run``): a run with nothing to compute, or one job, would
+    pay every other worker's start-up for nothing."""
     ready = pool.Pool(workers, initializer=_init_worker, env={v: "1" for v in THREAD_VARS})
-    ready.prestart(os.cpu_count() or 1)   # more (``--workers`` above the cores) start on demand
+    ready.prestart(1)
     return ready
 
 

@@ -42,7 +42,7 @@ from bench.config import canonical_json
 from bench.errors import ResultsError
 from bench.plan.grid import ResolvedCell
 from bench.run.runner import Trajectories
-from bench.store import atomic, schema
+from bench.store import arrow, atomic, schema
 from bench.store.records import cell_record
 
 SEED_RE = re.compile(r"^seed-(\d{6})\.trials\.parquet$")
@@ -324,6 +324,10 @@ def completed_seeds(folder: Path, check: bool = True) -> set[int]:
     return scan_seeds(folder, verify=check).complete
 
 
+def _table(cols: dict[str, np.ndarray]) -> pa.Table:
+    return pa.Table.from_arrays([arrow.array(v) for v in cols.values()], names=list(cols))
+
+
 def _step_table(traj: Trajectories, row: int) -> pa.Table:
     _, T, S1, n = traj.states.shape
     S = S1 - 1
@@ -348,7 +352,7 @@ def _step_table(traj: Trajectories, row: int) -> pa.Table:
         cols[f"reward.{name}"] = padded(value[row])
     for name, value in traj.events.items():
         cols[f"event.{name}"] = padded(value[row])
-    return pa.table(cols)
+    return _table(cols)
 
 
 def _trial_table(traj: Trajectories, row: int) -> pa.Table:
@@ -363,7 +367,7 @@ def _trial_table(traj: Trajectories, row: int) -> pa.Table:
     }
     for name, value in traj.diagnostics.items():
         cols[f"diag.{name}"] = value[row]
-    return pa.table(cols)
+    return _table(cols)
 
 
 def _parquet_bytes(table: pa.Table) -> bytes:

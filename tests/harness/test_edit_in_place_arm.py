@@ -41,8 +41,9 @@ def original(tmp_path_factory):
 
 
 # The three set-point rewards share their row kernel and differ by the shape it calls: CI
-# checks the quadratic edit, the nightly the other two.
-NIGHTLY = {"absolute", "sqrt"}
+# checks the quadratic edit, the nightly the other two. Of the learners CI checks MLAC's (the
+# paper's learner, whose step runs SAC's critic kernels too), the nightly SAC's own update.
+NIGHTLY = {"absolute", "sqrt", "sac"}
 
 
 @pytest.mark.parametrize("plugin", [pytest.param(p, marks=pytest.mark.nightly) if p in NIGHTLY

@@ -36,9 +36,9 @@ def original(tmp_path_factory):
     return originals(tmp_path_factory, _grid)
 
 
-# The three navigation rewards are row kernels of one module: CI checks the shaped reward's
-# edit, the nightly the other two.
-NIGHTLY = {"sparse", "robotis"}
+# The three navigation rewards are row kernels of one module, and so are the two learners:
+# CI checks the shaped reward's and the average-reward learner's edits, the nightly the others.
+NIGHTLY = {"sparse", "robotis", "discounted_ac"}
 
 
 @pytest.mark.parametrize("plugin", [pytest.param(p, marks=pytest.mark.nightly) if p in NIGHTLY

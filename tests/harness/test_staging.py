@@ -7,11 +7,18 @@ from __future__ import annotations
 
 import errno
 import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pyarrow as pa
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from bench.plan.grid import Grid, resolve_all
 from bench.run.jobs import Job
 from bench.run.worker import execute_job
-from bench.store import atomic
+from bench.store import arrow, atomic
 from bench.store import results as store
 
 GRID = """
@@ -68,3 +75,35 @@ def test_a_full_disk_while_staging_is_the_runs_storage_error(tmp_path, monkeypat
     problem, fix = outcome.storage
     assert "No space left on device (ENOSPC)" in problem and "free some space" in fix
     assert atomic.stale(folder) == []               # the staging removed its temporary file
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.sampled_from(["float64", "int64", "int32", "bool"]), st.integers(0, 70),
+       st.integers(0, 2**32 - 1))
+def test_a_column_from_its_buffer_is_the_array_pyarrow_builds(dtype, n, seed):
+    """``arrow.array`` (no pandas import) gives ``pa.array``'s array: type, length, no nulls
+    (a NaN stays a value) and the same bytes, whatever the length modulo 8 of a bool column,
+    from a strided view as from a contiguous array."""
+    rng = np.random.default_rng(seed)
+    a = {"float64": np.where(rng.random(n) < 0.2, np.nan, rng.normal(size=n)),
+         "int64": rng.integers(-9, 9, n), "int32": rng.integers(-9, 9, n).astype(np.int32),
+         "bool": rng.random(n) < 0.5}[dtype]
+    ours, theirs = arrow.array(np.repeat(a, 2)[::2]), pa.array(a)
+    ours.validate(full=True)
+    assert (ours.type, len(ours), ours.null_count) == (theirs.type, len(theirs), 0)
+    assert np.array_equal(ours.to_numpy(zero_copy_only=False).view(np.uint8),
+                          theirs.to_numpy(zero_copy_only=False).view(np.uint8))
+
+
+def test_storing_a_seed_imports_no_pandas():
+    """A worker encodes its seeds without pandas (pyarrow's ``pa.array`` would import it)."""
+    script = (  # a fresh interpreter: nothing has imported pandas there yet
+        "import sys\n"
+        "from bench.plan.grid import Grid, resolve_all\n"
+        "from bench.run import runner\n"
+        "from bench.store import results as store\n"
+        f"cell = resolve_all(Grid.parse({GRID!r}))[0]\n"
+        "store.encode_seeds(runner.run(cell, [0, 1]))\n"
+        "assert 'pandas' not in sys.modules, 'pandas imported'\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
