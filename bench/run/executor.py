@@ -394,7 +394,8 @@ class _Watch:
 
     def on_stall(self, i: int, seconds: float, allowed: float) -> None:
         self.bar.note(f"rewardlab: {self.where(i)} has not advanced for {seconds:.0f} s "
-                      f"(stopped after {allowed:g} s without progress)")
+                      f"(still running; stopped if it goes {allowed:g} s without progress, "
+                      f"--job-timeout SECONDS sets that)")
 
 
 def _run_local(cells: list[ResolvedCell], jobs: list[Job], workers: int, bar: Progress,
