@@ -46,6 +46,7 @@ import hashlib
 import os
 import sys
 import tempfile
+import threading
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -55,6 +56,7 @@ from typing import Any
 import numba
 import numpy as np
 from numba.core import types
+from numba.core.compiler_lock import global_compiler_lock
 from numba.core.dispatcher import Dispatcher
 from numba.experimental.function_type import _get_wrapper_address
 
@@ -133,8 +135,29 @@ def jit(fn: Callable | None = None, *, nrt: bool = True, inline: bool = False,
             options["_nrt"] = False
         if inline:
             options["inline"] = "always"
-        return numba.njit(**options)(f)
+        return _locked(numba.njit(**options)(f))
     return wrap(fn) if fn is not None else wrap
+
+
+def _locked(disp: Any) -> Any:
+    """``disp`` whose compiles (and cache loads) hold :func:`_compiling`'s lock of its name.
+
+    A compiled loop links the kernels it calls, and numba compiles each of them first as a
+    function of its own; two processes compiling different loops that call the same kernels
+    (a test's Python loop and a run's compiled one) would each compile those kernels. With
+    the lock per kernel the second waits for the first and loads the kernel from numba's
+    cache (``Dispatcher.compile`` looks there first). Locks are taken caller before callee,
+    so two processes never wait for each other."""
+    compile_ = disp.compile
+    name = f"{disp.py_func.__module__}.{disp.py_func.__qualname__}"
+
+    def compile(sig: Any) -> Any:
+        # numba's own lock first: one thread of a process at a time holds file locks
+        with global_compiler_lock, _compiling(name):
+            return compile_(sig)
+
+    disp.compile = compile
+    return disp
 
 
 def row_kernel(fn: Callable) -> Any:
@@ -201,7 +224,7 @@ def compose(template: Callable, **bindings: Any) -> Any:
     fn.__qualname__ = f"{template.__qualname__}__{digest.hexdigest()[:16]}"
     fn.__module__ = template.__module__
     fn.__doc__ = template.__doc__
-    found = _composed[key] = numba.njit(**options)(fn)
+    found = _composed[key] = _locked(numba.njit(**options)(fn))
     return found
 
 
@@ -332,6 +355,7 @@ def unchanged(obj: Any, base: type, *names: str) -> bool:
 _entries: dict[tuple[Any, ...], Callable] = {}
 
 COMPILE_LOCKS = Path(tempfile.gettempdir()) / "rewardlab-compile-locks"
+_held = threading.local()   # .names: the locks this thread holds (a nested compile's own)
 
 
 @contextlib.contextmanager
@@ -343,8 +367,9 @@ def _compiling(name: str) -> Iterator[None]:
     there. Processes with different cache folders cannot share a compile, so they do not wait
     for each other. Without POSIX file locks (or a writable temporary folder) every process
     compiles on its own, as numba does."""
-    if fcntl is None:
-        yield
+    held = _held.__dict__.setdefault("names", set())
+    if fcntl is None or name in held:
+        yield   # no POSIX locks, or this thread holds it already (a nested compile)
         return
     try:
         COMPILE_LOCKS.mkdir(exist_ok=True)
@@ -356,8 +381,10 @@ def _compiling(name: str) -> Iterator[None]:
         return
     try:
         fcntl.flock(fd, fcntl.LOCK_EX)
+        held.add(name)
         yield
     finally:
+        held.discard(name)
         os.close(fd)    # closing drops the lock; the file stays for the next compiler
 
 

@@ -329,3 +329,30 @@ def test_a_loop_is_compiled_by_one_process_at_a_time():
         assert not entered.wait(0.5)       # held: the second one waits
     assert entered.wait(30)                # released: it goes on
     other.join()
+
+
+def test_a_kernel_a_loop_calls_is_compiled_by_one_process_at_a_time():
+    """The kernels a loop calls hold the same kind of lock, one per kernel, while numba
+    compiles them (two processes compiling different loops over the same kernels compile
+    those once); a nested compile in the thread that holds a lock does not wait for itself."""
+    import threading
+
+    def double(x):
+        return 2.0 * x
+
+    double.__qualname__ = f"double_{os.getpid()}"
+    kernel = kernels.jit(double, cache=False)
+    done = threading.Event()
+
+    def call():
+        assert kernel(3.0) == 6.0
+        done.set()
+
+    with kernels._compiling(f"{__name__}.double_{os.getpid()}"):
+        other = threading.Thread(target=call)
+        other.start()
+        assert not done.wait(0.5)          # its lock is held: the compile waits
+        with kernels._compiling(f"{__name__}.double_{os.getpid()}"):
+            pass                           # held by this thread: no wait
+    assert done.wait(60)
+    other.join()
