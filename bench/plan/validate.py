@@ -158,15 +158,14 @@ def probe(cell: Any) -> Probe:
     if kernel is not None:
         # The parts its kernel names are the parts ``components`` returns; calling the kernel
         # here would load numba's compiler into the parent, whose workers do the running.
-        return Probe(n=n, m=m, components=len(kernel.components),
-                     events=len(tuple(getattr(plant, "event_names", ()))),
-                     learner_bytes=_arrays_bytes(learner), learner=learner)
-    try:  # the reward's parts, from one call on zeros (a reward is a pure function)
-        zeros_x, zeros_u = np.zeros((1, n)), np.zeros((1, m))
-        ev = {e: np.zeros(1) for e in getattr(plant, "event_names", ())}
-        components = len(reward.components(zeros_x, zeros_u, zeros_x.copy(), ev))
-    except Exception:  # noqa: BLE001 - only an estimate: assume one part per state and action
-        components = n + m
+        components = len(kernel.components)
+    else:
+        try:  # the reward's parts, from one call on zeros (a reward is a pure function)
+            zeros_x, zeros_u = np.zeros((1, n)), np.zeros((1, m))
+            ev = {e: np.zeros(1) for e in getattr(plant, "event_names", ())}
+            components = len(reward.components(zeros_x, zeros_u, zeros_x.copy(), ev))
+        except Exception:  # noqa: BLE001 - an estimate: one part per state and action
+            components = n + m
     return Probe(n=n, m=m, components=components,
                  events=len(tuple(getattr(plant, "event_names", ()))),
                  learner_bytes=_arrays_bytes(learner), learner=learner)
